@@ -25,7 +25,7 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     [ -f "$pkg/setup.py" ] || continue
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e "$pkg" 2>&1 | grep -v '^WARNING: Location' >&2 || true
   done
-  "$venv/bin/python" -c "import rclpy, numba, rosbags, eha_plant_sim" || { echo "[setup] install check failed" >&2; exit 1; }
+  "$venv/bin/python" -c "import rclpy, numba, rosbags, eha_common, eha_plant_sim" || { echo "[setup] install check failed" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
 # Compile the numba kernels once into their on-disk cache (quick when the cache is valid), so nodes

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 from rclpy.context import Context
 
-from eha_plant_sim import testing
+from eha_common import testing
 
 
 @pytest.fixture

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eha_bringup.closed_loop import run_inprocess
-from eha_bringup.graph_run import run_graph
-from eha_bringup.report import read_run
-from eha_bringup.scenario import load_scenario
-from eha_plant_sim.testing import random_domain_id
+from eha_bringup.graph.run import run_graph
+from eha_bringup.results.report import read_run
+from eha_bringup.scenario.closed_loop import run_inprocess
+from eha_bringup.scenario.definition import load_scenario
+from eha_common.testing import random_domain_id
 
 SCENARIO = """
 scenario:

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@eha-ftc.invalid">eha-ftc maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>eha_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>eha_plant_sim</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "eha_plant_sim"
@@ -11,12 +9,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        # The base package installs every default parameter file (config_dir() looks here).
-        ("share/" + package_name + "/config", sorted(glob("../../config/*.yaml"))),
-        # Sensor-fault definitions (the seed's cases), usable as --params-file of plant_sim.
-        ("share/" + package_name + "/config/faults", sorted(glob("../../config/faults/*.yaml"))),
-        # Fast DDS profile the graph runner uses (larger shared-memory queues, short heartbeat).
-        ("share/" + package_name + "/config/dds", sorted(glob("../../config/dds/*.xml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -13,8 +13,8 @@ from typing import Any
 
 from eha_belbic.errors import ControllerConfigError
 from eha_belbic.references import REFERENCE_PREFIX, REFERENCE_SPECS, build_reference, reference_section
-from eha_plant_sim import topics
-from eha_plant_sim.schema import ParamSchema, ParamSpec, default_params
+from eha_common import topics
+from eha_common.schema import ParamSchema, ParamSpec, default_params
 
 NODE_NAME = "controller"
 CONTROLLER_TYPES: tuple[str, ...] = ("belbic", "pid")

@@ -41,11 +41,11 @@ from eha_belbic import config
 from eha_belbic.belbic import Belbic
 from eha_belbic.controller import PositionController
 from eha_belbic.references import AnyReference, build_reference, reference_section
-from eha_plant_sim import topics
-from eha_plant_sim.matched import matched_subscriptions
-from eha_plant_sim.ros_main import spin_node
-from eha_plant_sim.ros_params import NodeParameters
-from eha_plant_sim.schema import default_params
+from eha_common import topics
+from eha_common.matched import matched_subscriptions
+from eha_common.ros_main import spin_node
+from eha_common.ros_params import NodeParameters
+from eha_common.schema import default_params
 
 _NS = 1_000_000_000
 BEST_EFFORT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)

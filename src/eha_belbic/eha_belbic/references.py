@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from eha_belbic.errors import ReferenceConfigError
-from eha_plant_sim.schema import ParamSchema, ParamSpec, default_params
+from eha_common.schema import ParamSchema, ParamSpec, default_params
 
 REFERENCE_TYPES: tuple[str, ...] = ("sine", "saw", "multistep", "hold")
 REFERENCE_PREFIX = "reference."

@@ -10,7 +10,7 @@ from eha_belbic import config
 from eha_belbic.config import BelbicConfig, PidConfig
 from eha_belbic.controller import PositionController
 from eha_belbic.errors import ControllerConfigError
-from eha_plant_sim.errors import ParameterError, UnknownParameterError
+from eha_common.errors import ParameterError, UnknownParameterError
 
 
 def test_defaults_are_the_seed_values() -> None:

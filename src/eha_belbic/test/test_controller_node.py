@@ -15,8 +15,8 @@ from eha_belbic import config
 from eha_belbic.controller import PositionController
 from eha_belbic.controller_node import ControllerNode
 from eha_belbic.references import reference_from_params
-from eha_plant_sim import testing, topics
-from eha_plant_sim.errors import ParameterError
+from eha_common import testing, topics
+from eha_common.errors import ParameterError
 
 pytestmark = pytest.mark.ros
 MS = 1_000_000

@@ -20,7 +20,7 @@ from eha_belbic.controller import PositionController
 from eha_belbic.controller_node import ControllerNode
 from eha_belbic.errors import ControllerConfigError
 from eha_belbic.pid import SIGNAL_NAMES as PID_SIGNALS
-from eha_plant_sim import testing, topics
+from eha_common import testing, topics
 
 MS = 1_000_000
 

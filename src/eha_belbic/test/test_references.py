@@ -19,7 +19,7 @@ from eha_belbic.references import (
     default_reference_params,
     reference_from_params,
 )
-from eha_plant_sim.errors import ParameterError, UnknownParameterError
+from eha_common.errors import ParameterError, UnknownParameterError
 
 LIMITS = EnvelopeLimits(0.02, 0.48, 0.30, 0.08)
 

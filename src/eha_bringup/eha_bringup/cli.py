@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from eha_bringup.commands import COMMAND_MODULES
 from eha_bringup.errors import CommandError
-from eha_plant_sim.errors import EhaError
+from eha_common.errors import EhaError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from eha_bringup.graph_run import apply_dds_profile
+    from eha_bringup.graph.run import apply_dds_profile
 
     apply_dds_profile()  # before any rclpy participant of this process exists
     parser = build_parser()

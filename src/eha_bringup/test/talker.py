@@ -17,7 +17,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from eha_plant_sim import topics
+from eha_common import topics
 
 
 def main() -> int:

@@ -12,10 +12,10 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from eha_bringup import bag_writer
-from eha_bringup.bag_recovery import recover
+from eha_bringup.bag import writer as bag_writer
+from eha_bringup.bag.recovery import recover
+from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.cli import main as eha_main
-from eha_bringup.synthetic_bag import write_closed_loop_bag
 
 GAUGE = "acme_msgs/msg/Gauge"  # a type no eha node and no Jazzy type store knows
 GAUGE_DEF = "float64 level\nstring label\n"

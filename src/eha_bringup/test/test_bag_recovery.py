@@ -20,8 +20,8 @@ from rosbags.rosbag2.errors import ReaderError
 from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.typesys import Stores, get_typestore
 
-from eha_bringup import bag_writer
-from eha_bringup.bag_recovery import recover
+from eha_bringup.bag import writer as bag_writer
+from eha_bringup.bag.recovery import recover
 from eha_bringup.errors import BagExistsError, RecoveryError
 
 STORE = get_typestore(Stores.ROS2_JAZZY)

@@ -13,10 +13,10 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from eha_bringup import cdr
-from eha_bringup.bagdata import BagDataError, open_bag, read_recording
-from eha_bringup.synthetic_bag import TopicSpec, write_bag, write_closed_loop_bag
-from eha_plant_sim import topics
+from eha_bringup.bag import cdr
+from eha_bringup.bag.reader import BagDataError, open_bag, read_recording
+from eha_bringup.bag.synthetic import TopicSpec, write_bag, write_closed_loop_bag
+from eha_common import topics
 from eha_plant_sim.faults import FaultSpec
 from eha_plant_sim.faults import specs_from_params as _specs
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eha_bringup import cdr
-from eha_bringup.bagdata import BagDataError, open_bag, read_recording
-from eha_bringup.synthetic_bag import TopicSpec, write_bag
-from eha_plant_sim import topics
+from eha_bringup.bag import cdr
+from eha_bringup.bag.reader import BagDataError, open_bag, read_recording
+from eha_bringup.bag.synthetic import TopicSpec, write_bag
+from eha_common import topics
 
 MS = 1_000_000
 N = 3000  # 3 s at 1 kHz: ~1.5 MiB of messages, so the writer closes one full chunk and keeps writing

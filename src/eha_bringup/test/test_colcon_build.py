@@ -78,7 +78,7 @@ def test_installed_plant_sim_finds_its_config_through_the_ament_index(install: P
     }
     env.pop("EHA_CONFIG_DIR", None)
     probe = subprocess.run(
-        [sys.executable, "-c", "import eha_plant_sim.schema as s; print(s.__file__); print(s.config_dir())"],
+        [sys.executable, "-c", "import eha_common.schema as s; print(s.__file__); print(s.config_dir())"],
         capture_output=True,
         text=True,
         env=env,

@@ -22,8 +22,8 @@ import yaml
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from eha_bringup.testing import Proc, eha, ros_env
-from eha_plant_sim import topics
+from eha_bringup.graph.testing import Proc, eha, ros_env
+from eha_common import topics
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 MS = 1_000_000

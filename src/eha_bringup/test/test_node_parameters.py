@@ -18,9 +18,9 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from eha_belbic.controller_node import ControllerNode
+from eha_common import testing
 from eha_ftc_switch.switch_node import FtcSwitchNode
 from eha_observer.observer_node import ObserverNode
-from eha_plant_sim import testing
 from eha_plant_sim.plant_node import PlantSimNode
 
 pytestmark = pytest.mark.ros

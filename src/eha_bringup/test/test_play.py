@@ -17,11 +17,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 
-from eha_bringup import cdr
-from eha_bringup.bagdata import open_bag
-from eha_bringup.synthetic_bag import write_closed_loop_bag
-from eha_bringup.testing import eha, ros_env
-from eha_plant_sim import testing, topics
+from eha_bringup.bag import cdr
+from eha_bringup.bag.reader import open_bag
+from eha_bringup.bag.synthetic import write_closed_loop_bag
+from eha_bringup.graph.testing import eha, ros_env
+from eha_common import testing, topics
 
 pytestmark = pytest.mark.ros
 PLAYED = (topics.POSITION, *topics.PRESSURES, topics.COMMAND)

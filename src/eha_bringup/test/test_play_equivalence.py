@@ -17,11 +17,11 @@ import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.cli import main
-from eha_bringup.synthetic_bag import write_closed_loop_bag
-from eha_bringup.testing import eha, ros_env
+from eha_bringup.graph.testing import eha, ros_env
+from eha_common import testing, topics
 from eha_observer.observer_node import ObserverNode
-from eha_plant_sim import testing, topics
 from eha_plant_sim.faults import StepFault
 
 pytestmark = pytest.mark.ros

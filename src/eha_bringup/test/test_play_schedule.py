@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eha_bringup import cdr
-from eha_bringup.bagdata import BagDataError, QosInfo, open_bag
-from eha_bringup.playback import build_schedule, resolve_qos, select_topics
-from eha_bringup.synthetic_bag import TopicSpec, write_bag
-from eha_plant_sim import topics
+from eha_bringup.bag import cdr
+from eha_bringup.bag.reader import BagDataError, QosInfo, open_bag
+from eha_bringup.bag.synthetic import TopicSpec, write_bag
+from eha_bringup.recording.playback import build_schedule, resolve_qos, select_topics
+from eha_common import topics
 
 MS = 1_000_000
 BE = QosInfo("best_effort", "volatile", "keep_last", 5)

@@ -12,8 +12,8 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from eha_bringup.bag_recovery import recover
-from eha_bringup.testing import eha, ros_env, talker
+from eha_bringup.bag.recovery import recover
+from eha_bringup.graph.testing import eha, ros_env, talker
 
 pytestmark = pytest.mark.ros
 TOPIC = "/eha/test/joint"

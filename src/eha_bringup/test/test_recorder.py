@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from eha_bringup.errors import BagExistsError
-from eha_bringup.recorder import BagRecorder
-from eha_plant_sim import testing, topics
+from eha_bringup.recording.recorder import BagRecorder
+from eha_common import testing, topics
 
 pytestmark = pytest.mark.ros
 

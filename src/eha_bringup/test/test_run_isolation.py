@@ -6,7 +6,7 @@ import pytest
 
 from eha_bringup.commands.run import parse_kill_at
 from eha_bringup.errors import CommandError
-from eha_bringup.graph_run import graph_env
+from eha_bringup.graph.run import graph_env
 
 
 def test_localhost_discovery_unless_the_environment_says_otherwise() -> None:

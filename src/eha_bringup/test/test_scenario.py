@@ -8,9 +8,9 @@ import pytest
 import yaml
 
 from eha_bringup.errors import CommandError
-from eha_bringup.scenario import load_scenario, params_document
-from eha_plant_sim.errors import ConfigFileError
-from eha_plant_sim.schema import default_params, load_params_file
+from eha_bringup.scenario.definition import load_scenario, params_document
+from eha_common.errors import ConfigFileError
+from eha_common.schema import default_params, load_params_file
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -1,5 +1,5 @@
 """The start gate's writer-side evidence: `matched_subscriptions` in every node's /diagnostics, and the
-runner's reading of it (eha_plant_sim.matched, eha_bringup.graph_run._MatchedReports)."""
+runner's reading of it (eha_common.matched, eha_bringup.graph.run._MatchedReports)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.context import Context
 from sensor_msgs.msg import JointState
 
-from eha_bringup.graph_run import _MatchedReports, _required_subscribers, expected_topics
-from eha_plant_sim import testing, topics
-from eha_plant_sim.matched import KEY, matched_subscriptions, parse_matched
+from eha_bringup.graph.run import _MatchedReports, _required_subscribers, expected_topics
+from eha_common import testing, topics
+from eha_common.matched import KEY, matched_subscriptions, parse_matched
 
 
 def test_parse_matched_round_trip_and_errors() -> None:

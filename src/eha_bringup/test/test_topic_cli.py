@@ -12,7 +12,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from eha_bringup.testing import Proc, eha, ros_env, talker
+from eha_bringup.graph.testing import Proc, eha, ros_env, talker
 
 pytestmark = pytest.mark.ros
 TOPIC = "/eha/test/joint"

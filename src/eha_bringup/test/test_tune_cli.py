@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eha_bringup import cdr
-from eha_bringup.bagdata import open_bag, read_recording
+from eha_bringup.bag import cdr
+from eha_bringup.bag.reader import open_bag, read_recording
+from eha_bringup.bag.synthetic import TopicSpec, write_bag, write_closed_loop_bag
 from eha_bringup.cli import main
-from eha_bringup.synthetic_bag import TopicSpec, write_bag, write_closed_loop_bag
+from eha_common import topics
+from eha_common.schema import default_params, load_params_file
 from eha_observer.config import NODE_NAME, SCHEMA
-from eha_plant_sim import topics
 from eha_plant_sim.faults import FaultSpec, RampFault, SineFault, StepFault, specs_from_params
-from eha_plant_sim.schema import default_params, load_params_file
 
 QOS = {"best_effort": topics.SENSOR_QOS, "reliable": topics.RELIABLE_QOS}
 DURATION = 6.0  # s per run; the observer calibrates for the first 2 s (config/observer.yaml)

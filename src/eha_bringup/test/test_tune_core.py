@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from eha_bringup import tuning
-from eha_bringup.bagdata import Recording, Segment
+from eha_bringup.bag.reader import Recording, Segment
+from eha_bringup.tuning import sweep as tuning
+from eha_common.command_guard import CommandGuard
 from eha_observer.config import DetectorConfig, ObserverConfig, load_plant_params
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import Ekbuio
 from eha_observer.supervisor import SupervisedObserver
 from eha_observer.testbench import simulate
-from eha_plant_sim.command_guard import CommandGuard
 from eha_plant_sim.faults import StepFault
 
 CAL = 0.1  # s of start-up calibration in these tests

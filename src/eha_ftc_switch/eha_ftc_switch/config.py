@@ -12,8 +12,8 @@ from dataclasses import asdict, dataclass
 from enum import StrEnum
 from typing import Any
 
+from eha_common.schema import ParamSchema, ParamSpec, default_params
 from eha_ftc_switch.errors import SwitchConfigError
-from eha_plant_sim.schema import ParamSchema, ParamSpec, default_params
 
 NODE_NAME = "ftc_switch"
 

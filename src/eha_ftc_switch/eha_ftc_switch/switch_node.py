@@ -35,16 +35,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from eha_common import topics
+from eha_common.errors import ParameterError
+from eha_common.matched import matched_subscriptions
+from eha_common.ros_main import spin_node
+from eha_common.ros_params import NodeParameters
+from eha_common.schema import default_params
+from eha_common.watchdog import StreamMonitor
 from eha_ftc_switch.config import NODE_NAME, SCHEMA, MatchConfig, SwitchConfig
 from eha_ftc_switch.matching import EstimateSample, Republish, Request, StampMatcher
 from eha_ftc_switch.switch import FlagSwitch, Mode, Reason, Selection, Source
-from eha_plant_sim import topics
-from eha_plant_sim.errors import ParameterError
-from eha_plant_sim.matched import matched_subscriptions
-from eha_plant_sim.ros_main import spin_node
-from eha_plant_sim.ros_params import NodeParameters
-from eha_plant_sim.schema import default_params
-from eha_plant_sim.watchdog import StreamMonitor
 
 FAULT_FLAG_NAME = "fault_flag"
 # The observer publishes its outputs reliably: a lost estimate would stall the lockstep ring.

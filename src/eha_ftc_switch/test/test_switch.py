@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from eha_common.errors import ParameterError, UnknownParameterError
 from eha_ftc_switch.config import SCHEMA, ReturnPolicy, SwitchConfig, load_params
 from eha_ftc_switch.errors import SwitchConfigError
 from eha_ftc_switch.switch import FlagSwitch, Mode, Reason, Source
-from eha_plant_sim.errors import ParameterError, UnknownParameterError
 
 BASE = SwitchConfig.from_config()
 

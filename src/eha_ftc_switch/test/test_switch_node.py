@@ -10,9 +10,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from eha_common import testing, topics
+from eha_common.errors import ParameterError
 from eha_ftc_switch.switch_node import FtcSwitchNode
-from eha_plant_sim import testing, topics
-from eha_plant_sim.errors import ParameterError
 
 pytestmark = pytest.mark.ros
 MS = 1_000_000

@@ -12,11 +12,11 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from eha_common import testing, topics
 from eha_ftc_switch.config import MatchConfig, SwitchConfig, SyncMode
 from eha_ftc_switch.matching import EstimateSample, Request, StampMatcher
 from eha_ftc_switch.switch import FlagSwitch, Mode, Reason, Source
 from eha_ftc_switch.switch_node import FtcSwitchNode
-from eha_plant_sim import testing, topics
 
 MS = 1_000_000
 

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from eha_common.schema import ParamSchema, ParamSpec, config_dir, default_params, load_params_file
 from eha_observer.errors import DetectorConfigError, ObserverConfigError
 from eha_plant_sim.config import PlantParams, model_section
-from eha_plant_sim.schema import ParamSchema, ParamSpec, config_dir, default_params, load_params_file
 
 NODE_NAME = "observer"
 PLANT_NODE_NAME = "plant_sim"
@@ -365,7 +365,7 @@ def plant_params_path(plant_params_file: str) -> Path:
 def plant_command_policy(plant_params_file: str = "") -> str:
     """The plant's `command.out_of_range` policy ('clamp' | 'reject', default 'clamp') from its params file.
 
-    The observer filters received commands with the plant's own guard (eha_plant_sim.command_guard), so it
+    The observer filters received commands with the plant's own guard (eha_common.command_guard), so it
     predicts with the voltage the plant applies, also for out-of-range and non-finite commands.
     """
     values = load_params_file(plant_params_path(plant_params_file), PLANT_NODE_NAME)

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from eha_common.jit import njit
 from eha_observer.config import DetectorConfig
 from eha_observer.errors import DetectorConfigError
-from eha_plant_sim._jit import njit
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

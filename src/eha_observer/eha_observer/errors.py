@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from eha_plant_sim.errors import EhaError, ParameterError
+from eha_common.errors import EhaError, ParameterError
 
 
 class ObserverError(EhaError):

@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from eha_plant_sim._jit import njit
+from eha_common.jit import njit
 from eha_plant_sim.integrator import GAMMA, lu_factor, lu_solve, robust_substep
 from eha_plant_sim.model import FloatArray, rhs_jac
 

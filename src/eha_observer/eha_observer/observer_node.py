@@ -37,18 +37,18 @@ from scipy.stats import chi2
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool
 
+from eha_common import topics
+from eha_common.command_guard import CommandGuard, CommandStatus
+from eha_common.matched import matched_subscriptions
+from eha_common.ros_main import spin_node
+from eha_common.ros_params import NodeParameters
+from eha_common.schema import default_params
+from eha_common.watchdog import StreamMonitor
 from eha_observer.config import NODE_NAME, SCHEMA, build_config, load_plant_params, plant_command_policy
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.sample_sync import CACHE, Process, Republish, SampleAssembler
 from eha_observer.supervisor import SupervisedObserver
-from eha_plant_sim import topics
-from eha_plant_sim.command_guard import CommandGuard, CommandStatus
-from eha_plant_sim.matched import matched_subscriptions
-from eha_plant_sim.ros_main import spin_node
-from eha_plant_sim.ros_params import NodeParameters
-from eha_plant_sim.schema import default_params
-from eha_plant_sim.watchdog import StreamMonitor
 
 _NS = 1_000_000_000
 SENSOR_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)

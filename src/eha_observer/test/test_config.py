@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from eha_common.errors import ConfigFileError, ParameterError, UnknownParameterError
 from eha_observer.config import SCHEMA, ObserverConfig, load_params, load_plant_params
 from eha_observer.errors import ObserverConfigError
 from eha_plant_sim.config import PlantParams
-from eha_plant_sim.errors import ConfigFileError, ParameterError, UnknownParameterError
 
 CONFIG = Path(__file__).resolve().parents[3] / "config"
 

@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import FluidPressure, JointState
 
+from eha_common import testing, topics
 from eha_observer.config import ObserverConfig
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import make_observer
@@ -20,7 +21,6 @@ from eha_observer.errors import CovarianceError, ObserverError
 from eha_observer.observer_node import ObserverNode
 from eha_observer.supervisor import SupervisedObserver
 from eha_observer.testbench import ClosedLoopRun, simulate
-from eha_plant_sim import testing, topics
 
 MS = 1_000_000
 CAL = 0.1  # s: short calibration so recovery ends within the test

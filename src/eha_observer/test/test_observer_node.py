@@ -15,12 +15,12 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool
 
+from eha_common import testing, topics
+from eha_common.errors import ConfigFileError, ParameterError, UnknownParameterError
 from eha_observer.config import ObserverConfig
 from eha_observer.ekbuio import RunResult, make_observer
 from eha_observer.observer_node import FAULT_NAMES, PRESSURE_NAMES, ObserverNode
 from eha_observer.testbench import ClosedLoopRun, simulate
-from eha_plant_sim import testing, topics
-from eha_plant_sim.errors import ConfigFileError, ParameterError, UnknownParameterError
 
 pytestmark = pytest.mark.ros
 MS = 1_000_000

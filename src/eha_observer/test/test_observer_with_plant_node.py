@@ -9,10 +9,10 @@ import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from eha_common import testing, topics
 from eha_observer.config import ObserverConfig
 from eha_observer.ekbuio import make_observer
 from eha_observer.observer_node import ObserverNode
-from eha_plant_sim import testing, topics
 from eha_plant_sim.faults import StepFault, specs_to_params
 from eha_plant_sim.plant_node import PlantSimNode
 from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig

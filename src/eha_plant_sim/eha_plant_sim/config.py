@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from eha_plant_sim.errors import ParameterError
-from eha_plant_sim.schema import ParamSchema, ParamSpec, default_params
+from eha_common.errors import ParameterError
+from eha_common.schema import ParamSchema, ParamSpec, default_params
 
 _POS = 1e-300  # "strictly positive" lower bound
 

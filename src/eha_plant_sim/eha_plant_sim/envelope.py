@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq, root
 
+from eha_common.errors import EhaError
 from eha_plant_sim.config import PlantParams
-from eha_plant_sim.errors import EhaError
 from eha_plant_sim.integrator import ZohIntegrator, mode_for
 from eha_plant_sim.model import FloatArray, rhs_jac
 

@@ -1,26 +1,8 @@
-"""Exceptions of the plant package and of the shared parameter schema."""
+"""Exceptions of the plant package (integration, fault specifications)."""
 
 from __future__ import annotations
 
-
-class EhaError(Exception):
-    """Base class of every error raised by the eha-ftc cores."""
-
-
-class ParameterError(EhaError, ValueError):
-    """A parameter is invalid; the message names it and what is allowed."""
-
-
-class UnknownParameterError(ParameterError):
-    """A parameter name is not in the node's schema (a typo must not be ignored)."""
-
-
-class MissingParameterError(ParameterError):
-    """A required parameter has no value."""
-
-
-class ConfigFileError(EhaError):
-    """A parameter file cannot be read or does not have the `node: ros__parameters:` layout."""
+from eha_common.errors import EhaError, ParameterError
 
 
 class IntegrationError(EhaError):
@@ -29,7 +11,3 @@ class IntegrationError(EhaError):
 
 class FaultSpecError(ParameterError):
     """A sensor-fault specification is invalid."""
-
-
-class InvalidCommandError(EhaError, ValueError):
-    """A motor command given to the plant core is not a finite voltage (filter it with CommandGuard)."""

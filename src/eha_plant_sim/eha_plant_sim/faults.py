@@ -49,8 +49,8 @@ from typing import Any, ClassVar
 import numpy as np
 import numpy.typing as npt
 
+from eha_common.schema import ParamType
 from eha_plant_sim.errors import FaultSpecError
-from eha_plant_sim.schema import ParamType
 from eha_plant_sim.sensors import CHANNELS, NCH
 
 FloatArray = npt.NDArray[np.float64]

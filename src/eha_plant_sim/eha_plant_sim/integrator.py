@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from eha_plant_sim._jit import njit
+from eha_common.jit import njit
 from eha_plant_sim.config import IDX, PlantParams
 from eha_plant_sim.errors import IntegrationError
 from eha_plant_sim.model import NX, FloatArray, rhs_jac

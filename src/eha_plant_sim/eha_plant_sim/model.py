@@ -22,7 +22,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from eha_plant_sim._jit import njit
+from eha_common.jit import njit
 from eha_plant_sim.config import IDX, PlantParams
 
 NX = 5

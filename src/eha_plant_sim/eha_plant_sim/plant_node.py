@@ -42,17 +42,18 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
-from eha_plant_sim import plant_schema, topics
-from eha_plant_sim.command_guard import CommandGuard, CommandStatus
+from eha_common import topics
+from eha_common.command_guard import CommandGuard, CommandStatus
+from eha_common.matched import matched_subscriptions
+from eha_common.ros_main import spin_node
+from eha_common.ros_params import NodeParameters
+from eha_common.schema import default_params
+from eha_common.watchdog import Watchdog
+from eha_plant_sim import plant_schema
 from eha_plant_sim.errors import IntegrationError
 from eha_plant_sim.faults import NAMES_KEY, specs_from_params
-from eha_plant_sim.matched import matched_subscriptions
-from eha_plant_sim.ros_main import spin_node
-from eha_plant_sim.ros_params import NodeParameters
-from eha_plant_sim.schema import default_params
 from eha_plant_sim.sensors import SensorNoise
 from eha_plant_sim.simulator import PlantSimulator, SensorSample, SimulatorConfig
-from eha_plant_sim.watchdog import Watchdog
 
 _NS = 1_000_000_000
 _WATCHDOG_PERIOD = 0.005  # s (wall): resolution of the lockstep republish timeout

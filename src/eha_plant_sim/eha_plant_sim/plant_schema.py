@@ -20,9 +20,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from eha_common.schema import ParamSchema, ParamSpec
 from eha_plant_sim.config import MODEL_SPECS
 from eha_plant_sim.faults import NAMES_KEY, PREFIX, check_fault_keys, fault_names, fill_fault_defaults, keys_of
-from eha_plant_sim.schema import ParamSchema, ParamSpec
 
 NODE_NAME = "plant_sim"
 CLOCK_MODES = ("lockstep", "realtime")

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from eha_plant_sim.errors import ParameterError
+from eha_common.errors import ParameterError
 from eha_plant_sim.model import P1, PH, PR, XP
 
 FloatArray = npt.NDArray[np.float64]

@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from eha_common.errors import InvalidCommandError, ParameterError
+from eha_common.schema import default_params
 from eha_plant_sim import model, plant_schema
 from eha_plant_sim.config import PlantParams, model_section
-from eha_plant_sim.errors import IntegrationError, InvalidCommandError, ParameterError
+from eha_plant_sim.errors import IntegrationError
 from eha_plant_sim.faults import ALL_VALID, FaultInjector, FaultSpec, specs_from_params
 from eha_plant_sim.integrator import mode_for, zoh_step_kernel
 from eha_plant_sim.model import NX
-from eha_plant_sim.schema import default_params
 from eha_plant_sim.sensors import CHANNELS, NCH, SensorModel, SensorNoise
 
 FloatArray = npt.NDArray[np.float64]
@@ -99,7 +100,7 @@ class SimulatorConfig:
     initial_position: float  # m
     noise: SensorNoise
     faults: tuple[FaultSpec, ...]
-    command_policy: str  # 'clamp' | 'reject' (eha_plant_sim.command_guard)
+    command_policy: str  # 'clamp' | 'reject' (eha_common.command_guard)
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> SimulatorConfig:

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from eha_common.schema import config_dir, load_params_file
 from eha_plant_sim.errors import FaultSpecError
 from eha_plant_sim.faults import (
     DropoutFault,
@@ -22,7 +23,6 @@ from eha_plant_sim.faults import (
     specs_from_params,
     specs_to_params,
 )
-from eha_plant_sim.schema import config_dir, load_params_file
 
 # Healthy readings used throughout: [position m, P1 Pa, Ph Pa, Pr Pa].
 Y = np.array([0.2, 1.0e6, 2.0e6, 3.0e5])

@@ -20,11 +20,12 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 
-from eha_plant_sim import topics
-from eha_plant_sim.errors import FaultSpecError, ParameterError
+from eha_common import topics
+from eha_common.errors import ParameterError
+from eha_common.testing import make_executor, private_context, spin_until
+from eha_plant_sim.errors import FaultSpecError
 from eha_plant_sim.plant_node import PlantSimNode
 from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
-from eha_plant_sim.testing import make_executor, private_context, spin_until
 
 pytestmark = pytest.mark.ros
 

@@ -20,10 +20,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from eha_plant_sim import topics
+from eha_common import topics
+from eha_common.testing import make_executor, private_context, spin_until
 from eha_plant_sim.plant_node import PlantSimNode
 from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
-from eha_plant_sim.testing import make_executor, private_context, spin_until
 
 pytestmark = pytest.mark.ros
 NS = 1_000_000_000

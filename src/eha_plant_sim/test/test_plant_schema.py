@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from eha_common.errors import ParameterError
+from eha_common.schema import default_params
 from eha_plant_sim import plant_schema
-from eha_plant_sim.errors import FaultSpecError, ParameterError
+from eha_plant_sim.errors import FaultSpecError
 from eha_plant_sim.faults import FAULT_KINDS, keys_of
-from eha_plant_sim.schema import default_params
 
 GAIN = {"faults.names": ["f1"], "faults.f1.kind": "gain", "faults.f1.start": 9.0, "faults.f1.value": 0.0}
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from eha_plant_sim.errors import ParameterError
-from eha_plant_sim.schema import default_params
+from eha_common.errors import ParameterError
+from eha_common.schema import default_params
 from eha_plant_sim.sensors import CHANNELS, SensorModel, SensorNoise, channel_index
 
 X = np.array([0.05, 0.25, 1.2e6, 8.0e5, 3.0e5])  # [v m/s, x m, P1 Pa, Ph Pa, Pr Pa]

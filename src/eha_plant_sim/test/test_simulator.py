@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from eha_common.errors import InvalidCommandError, ParameterError
 from eha_plant_sim import model
 from eha_plant_sim.config import PlantParams
-from eha_plant_sim.errors import FaultSpecError, InvalidCommandError, ParameterError
+from eha_plant_sim.errors import FaultSpecError
 from eha_plant_sim.faults import GainFault
 from eha_plant_sim.integrator import ZohIntegrator
 from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig, static_equilibrium

@@ -26,11 +26,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _argv_real(params_file: Path, composed: bool) -> dict[str, list[str]]:
-    from eha_bringup.launcher import EXECUTABLES, find_executable
+    from eha_bringup.graph.launcher import EXECUTABLES, find_executable
 
     if composed:
         return {
-            "composed": [sys.executable, "-m", "eha_bringup.composed", "--ros-args", "--params-file", str(params_file)]
+            "composed": [
+                sys.executable,
+                "-m",
+                "eha_bringup.graph.composed",
+                "--ros-args",
+                "--params-file",
+                str(params_file),
+            ]
         }
     return {
         n: [str(find_executable(pkg, exe)), "--ros-args", "--params-file", str(params_file)]
@@ -55,8 +62,8 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
 
-    from eha_bringup.launcher import GraphLauncher, NodeProcess
-    from eha_plant_sim import topics
+    from eha_bringup.graph.launcher import GraphLauncher, NodeProcess
+    from eha_common import topics
 
     log_dir = Path(tempfile.mkdtemp(prefix="eha-bench-graph-"))
     launcher = GraphLauncher(log_dir / "unused.yaml", log_dir, env, nodes=())
@@ -138,9 +145,9 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from eha_bringup.graph_run import apply_dds_profile, graph_env, graph_params
-    from eha_bringup.scenario import load_scenario, write_params_file
-    from eha_plant_sim.testing import random_domain_id
+    from eha_bringup.graph.run import apply_dds_profile, graph_env, graph_params
+    from eha_bringup.scenario.definition import load_scenario, write_params_file
+    from eha_common.testing import random_domain_id
 
     apply_dds_profile()
     env = graph_env(random_domain_id())

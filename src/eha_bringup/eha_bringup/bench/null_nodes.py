@@ -19,7 +19,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from eha_plant_sim import topics
+from eha_common import topics
 
 _NS = 1_000_000_000
 DT_NS = 1_000_000

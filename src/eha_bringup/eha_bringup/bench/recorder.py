@@ -52,8 +52,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from sensor_msgs.msg import JointState
 
     from eha_bringup.errors import CommandError
-    from eha_bringup.recorder import BagRecorder
-    from eha_plant_sim import testing
+    from eha_bringup.recording.recorder import BagRecorder
+    from eha_common import testing
 
     for name in ("messages", "topics", "burst"):
         if getattr(args, name) < 1:

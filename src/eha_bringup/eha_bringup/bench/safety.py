@@ -32,9 +32,9 @@ def _in_process(trips: int) -> dict[str, Any]:
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    from eha_plant_sim import topics
+    from eha_common import topics
+    from eha_common.testing import make_executor, private_context, spin_until
     from eha_plant_sim.plant_node import PlantSimNode
-    from eha_plant_sim.testing import make_executor, private_context, spin_until
 
     ns = 1_000_000_000
     delays, lags, seen = [], [], []
@@ -96,8 +96,8 @@ def _in_process(trips: int) -> dict[str, Any]:
 def _graph() -> dict[str, Any]:
     from rosbags.highlevel import AnyReader
 
-    from eha_bringup.graph_run import run_graph
-    from eha_bringup.scenario import load_scenario
+    from eha_bringup.graph.run import run_graph
+    from eha_bringup.scenario.definition import load_scenario
 
     with tempfile.TemporaryDirectory(prefix="eha-bench-safety-") as tmp:
         bag = Path(tmp) / "kill"

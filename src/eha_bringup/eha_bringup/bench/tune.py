@@ -1,6 +1,6 @@
 """`eha bench tune`: replay speed of `eha tune` and the cost of a kappa sweep relative to one filter pass.
 
-Writes a `--duration` s lockstep bag of the closed-loop sine run with one step fault (eha_bringup.synthetic_bag;
+Writes a `--duration` s lockstep bag of the closed-loop sine run with one step fault (eha_bringup.bag.synthetic;
 not timed), then measures, in this run:
 
     read_s          bagdata.read_recording of the bag (decode and align by stamp)
@@ -51,10 +51,10 @@ def _best(fn: Any, repeat: int) -> tuple[float, Any]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
 
-    from eha_bringup import tuning
-    from eha_bringup.bagdata import read_recording
+    from eha_bringup.bag.reader import read_recording
+    from eha_bringup.bag.synthetic import write_closed_loop_bag
     from eha_bringup.errors import CommandError
-    from eha_bringup.synthetic_bag import write_closed_loop_bag
+    from eha_bringup.tuning import sweep as tuning
     from eha_observer.config import DetectorConfig, ObserverConfig, load_plant_params
     from eha_plant_sim.faults import StepFault
     from eha_plant_sim.integrator import simulate_kernel

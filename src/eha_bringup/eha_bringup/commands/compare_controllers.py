@@ -192,7 +192,7 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def default_doc() -> Path:
-    from eha_plant_sim.schema import config_dir
+    from eha_common.schema import config_dir
 
     return config_dir().parent / "docs" / "controller.md"
 

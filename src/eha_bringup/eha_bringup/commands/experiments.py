@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def main(args: argparse.Namespace) -> int:
-    from eha_bringup.experiments import SEED_SCENARIOS, checks_table, evaluate, summary_table
+    from eha_bringup.results.experiments import SEED_SCENARIOS, checks_table, evaluate, summary_table
 
     scenarios = args.scenarios or list(SEED_SCENARIOS)
     unknown = [s for s in scenarios if s not in SEED_SCENARIOS]
@@ -54,7 +54,7 @@ def main(args: argparse.Namespace) -> int:
         metrics = {r["run"]: r for r in run_rows}
         figures: dict[str, str] = {}
     else:
-        from eha_bringup.report import report
+        from eha_bringup.results.report import report
 
         bags = [Path(r["bag"]) for r in run_rows if r.get("bag") and (Path(r["bag"]) / "metadata.yaml").is_file()]
         summary = report(bags, args.bags / "report")

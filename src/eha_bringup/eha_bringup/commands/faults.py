@@ -53,14 +53,14 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def default_doc() -> Path:
-    from eha_plant_sim.schema import config_dir
+    from eha_common.schema import config_dir
 
     return config_dir().parent / "docs" / "faults.md"
 
 
 def main(args: argparse.Namespace) -> int:
     from eha_bringup.commands.compare_controllers import replace_between_markers, write_atomic
-    from eha_bringup.fault_catalogue import load_catalogue, render, run_catalogue
+    from eha_bringup.results.fault_catalogue import load_catalogue, render, run_catalogue
 
     if args.duration is not None and not 0.0 < args.duration <= 3600.0:
         raise CommandError(f"--duration {args.duration!r} must be in (0, 3600] s")

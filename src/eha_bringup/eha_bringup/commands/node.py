@@ -33,7 +33,7 @@ def is_hidden(fqn: str) -> bool:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from eha_bringup.graph_session import graph_session
+    from eha_bringup.graph.session import graph_session
 
     with graph_session("node") as s:
         s.discover(args.spin_time)

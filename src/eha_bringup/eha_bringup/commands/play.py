@@ -59,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
     for name in ("start", "delay"):
         if getattr(args, name) < 0:
             raise CommandError(f"--{name} must be >= 0 s")
-    from eha_bringup.bagdata import open_bag
-    from eha_bringup.playback import build_schedule, select_topics
+    from eha_bringup.bag.reader import open_bag
+    from eha_bringup.recording.playback import build_schedule, select_topics
 
     with open_bag(args.bag) as bag:
         names, notes = select_topics(bag, args.topics, args.clock)
@@ -74,8 +74,8 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from eha_bringup.player import BagPlayer
-    from eha_plant_sim import topics
+    from eha_bringup.recording.player import BagPlayer
+    from eha_common import topics
 
     stop: list[int] = []
 

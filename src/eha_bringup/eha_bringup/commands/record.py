@@ -57,7 +57,7 @@ def default_output(now: datetime | None = None) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     if args.recover:
-        from eha_bringup.bag_recovery import recover
+        from eha_bringup.bag.recovery import recover
 
         print(recover(args.recover).describe(), flush=True)
         return 0
@@ -79,7 +79,7 @@ def _record(args: argparse.Namespace, output: Path) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from eha_bringup.recorder import BagRecorder, drain, topics_arg
+    from eha_bringup.recording.recorder import BagRecorder, drain, topics_arg
 
     stop: list[int] = []
 

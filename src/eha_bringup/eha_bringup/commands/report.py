@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def main(args: argparse.Namespace) -> int:
-    from eha_bringup.report import report
+    from eha_bringup.results.report import report
 
     summary = report(args.bags, args.out)
     for name, m in summary["runs"].items():

@@ -12,7 +12,7 @@ from typing import Any
 import yaml
 
 from eha_bringup.errors import CommandError
-from eha_plant_sim.schema import _Loader
+from eha_common.schema import _Loader
 
 DEFAULT_BAGS = Path("bags")
 
@@ -35,7 +35,7 @@ def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
 
 def parse_kill_at(items: list[str]) -> dict[str, float]:
     """`--kill-at NODE=T` -> {node: T s}; CommandError naming a bad item."""
-    from eha_bringup.launcher import EXECUTABLES
+    from eha_bringup.graph.launcher import EXECUTABLES
 
     out: dict[str, float] = {}
     for item in items:
@@ -102,7 +102,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run_variants(args: argparse.Namespace, scenario_name: str) -> list[dict[str, Any]]:
     """Run the selected variants of one scenario; returns one summary row per run."""
-    from eha_bringup.scenario import load_scenario
+    from eha_bringup.scenario.definition import load_scenario
 
     scenario = load_scenario(scenario_name)
     variants = args.variant or scenario.variant_names()
@@ -120,8 +120,8 @@ def run_variants(args: argparse.Namespace, scenario_name: str) -> list[dict[str,
 
 
 def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
-    from eha_bringup.closed_loop import run_inprocess
-    from eha_bringup.metrics import compute_metrics
+    from eha_bringup.results.metrics import compute_metrics
+    from eha_bringup.scenario.closed_loop import run_inprocess
 
     if getattr(args, "kill_at", None):
         raise CommandError("--kill-at needs the ROS graph (not --no-ros): it kills a node process")
@@ -133,7 +133,7 @@ def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namesp
 
 
 def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
-    from eha_bringup.graph_run import run_graph
+    from eha_bringup.graph.run import run_graph
 
     bag = args.bags / name
     if bag.exists():
@@ -195,7 +195,7 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
 def main(args: argparse.Namespace) -> int:
     rows = run_variants(args, args.scenario)
     if not args.no_report and not args.no_ros:
-        from eha_bringup.report import report_runs
+        from eha_bringup.results.report import report_runs
 
         report_runs([Path(r["bag"]) for r in rows if r.get("bag")], rows)
     print(json.dumps(rows, indent=None))

@@ -116,8 +116,8 @@ def load_fault_params(path: Path) -> dict[str, Any]:
     """`faults.*` entries of a plant_sim parameter file, or of a bare YAML mapping `faults: {...}`."""
     import yaml
 
+    from eha_common.schema import load_params_file
     from eha_plant_sim.faults import PREFIX
-    from eha_plant_sim.schema import load_params_file
 
     try:
         doc = yaml.safe_load(path.read_text())
@@ -150,8 +150,8 @@ def _flatten(prefix: str, tree: Any, out: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from eha_plant_sim.command_guard import CommandGuard
-    from eha_plant_sim.schema import default_params, load_params_file
+    from eha_common.command_guard import CommandGuard
+    from eha_common.schema import default_params, load_params_file
     from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
 
     out: Path = args.output

@@ -66,13 +66,13 @@ def _spin_time(p: argparse.ArgumentParser) -> None:
 
 
 def _topic(name: str) -> str:
-    from eha_bringup.recorder import normalize_topic
+    from eha_bringup.recording.recorder import normalize_topic
 
     return normalize_topic(name)
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from eha_bringup.graph_session import graph_session
+    from eha_bringup.graph.session import graph_session
 
     with graph_session("topic") as s:
         s.discover(args.spin_time)
@@ -94,9 +94,9 @@ def cmd_echo(args: argparse.Namespace) -> int:
     import yaml
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-    from eha_bringup.graph_qos import matching_qos
-    from eha_bringup.graph_session import graph_session
-    from eha_bringup.ros_types import message_class, message_to_plain
+    from eha_bringup.bag.message_types import message_class, message_to_plain
+    from eha_bringup.graph.qos import matching_qos
+    from eha_bringup.graph.session import graph_session
 
     topic = _topic(args.topic)
     limit = 1 if args.once else args.count
@@ -152,9 +152,9 @@ class RateWindow:
 
 
 def cmd_hz(args: argparse.Namespace) -> int:
-    from eha_bringup.graph_qos import matching_qos
-    from eha_bringup.graph_session import graph_session
-    from eha_bringup.ros_types import message_class
+    from eha_bringup.bag.message_types import message_class
+    from eha_bringup.graph.qos import matching_qos
+    from eha_bringup.graph.session import graph_session
 
     topic = _topic(args.topic)
     if args.window < 1:
@@ -193,8 +193,8 @@ def cmd_hz(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from eha_bringup.graph_qos import describe
-    from eha_bringup.graph_session import graph_session
+    from eha_bringup.graph.qos import describe
+    from eha_bringup.graph.session import graph_session
 
     topic = _topic(args.topic)
     with graph_session("topic") as s:

@@ -70,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def _value(text: str) -> Any:
     import yaml
 
-    from eha_plant_sim.schema import _Loader
+    from eha_common.schema import _Loader
 
     try:
         return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
@@ -79,8 +79,8 @@ def _value(text: str) -> Any:
 
 
 def _observer_params(params_file: str | None, overrides: dict[str, Any]) -> dict[str, Any]:
+    from eha_common.schema import default_params, load_params_file
     from eha_observer.config import NODE_NAME, SCHEMA
-    from eha_plant_sim.schema import default_params, load_params_file
 
     values = default_params(NODE_NAME)
     if params_file:
@@ -102,8 +102,10 @@ def _output_dir(arg: str | None, bags: list[Path]) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from eha_bringup import tuning, tuning_report, tuning_spec
-    from eha_bringup.bagdata import read_recording
+    from eha_bringup.bag.reader import read_recording
+    from eha_bringup.tuning import report as tuning_report
+    from eha_bringup.tuning import spec as tuning_spec
+    from eha_bringup.tuning import sweep as tuning
     from eha_observer.config import DetectorConfig, ObserverConfig, load_plant_params, plant_command_policy
 
     spec = tuning_spec.load_yaml(args.config) if args.config else tuning_spec.TuneSpec()
@@ -182,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
     # Files first: a closed terminal (| head) must not lose the results.
     files = tuning_report.write_outputs(result, recordings, out, values, args.save_series)
     if not args.no_plot:
-        from eha_bringup.tuning_plots import plot_curves, plot_fig9
+        from eha_bringup.tuning.plots import plot_curves, plot_fig9
 
         files["fig9_tuning.png"] = plot_fig9(result, recordings, out / "fig9_tuning.png")
         files["tuning_curves.png"] = plot_curves(result, out / "tuning_curves.png")

@@ -1,0 +1,233 @@
+"""The fault catalogue: every fault kind of the injector on the position sensor, FTC on, with bounds.
+
+Scenario: config/scenarios/catalogue/sensor_faults.yaml (one variant per kind, plus the fault-free `none`).
+Each variant runs in-process (`closed_loop.run_inprocess`, the cores the nodes call, same numbers) or
+through the ROS graph (`graph_run.run_graph`, then the series are read back from the bag), and is judged
+on the same RunSeries:
+
+    detection      flag delay   = first flagged sample at or after the onset - onset (observer, seed Section 4.2)
+                   switch delay = first sample at or after the onset whose feedback is not the sensor reading
+                                  (the FTC switch left the sensor: flag, non-finite/implausible or missing sensor;
+                                  a reading the plant published but the bag lacks is no evidence either way)
+    false alarms   flag rising edges before the onset; switches away from the sensor before the onset
+    tracking       RMSE of r - x (TRUE position) before (from 2 s) and after the onset, max |r - x| after it
+
+Bounds (docs/faults.md explains them): the fault is detected (flag or switch) and the switch leaves the
+sensor within `MAX_SWITCH_DELAY_S`; no false alarm before the onset; after the onset
+max |r - x| <= KAPPA + TRACKING_MARGIN (a drift that stays below the threshold kappa can bias the loop by up to
+kappa before it is flagged; the margin is the normal tracking error of this trajectory) and
+RMSE <= MAX_RMSE_AFTER_M. `none` must stay within the same tracking bound with no alarm.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eha_bringup.results.metrics import RunSeries, compute_metrics, rising_edges
+from eha_bringup.scenario.definition import Scenario, load_scenario, scenarios_dir
+
+CATALOGUE = "catalogue/sensor_faults"  # under config/scenarios
+KAPPA = 0.03  # m, detector threshold (config/observer.yaml, seed Section 5.1.3)
+TRACKING_MARGIN = 0.010  # m, normal tracking error of the catalogue's sine (max |r - x| without fault: ~7 mm)
+MAX_ERROR_AFTER_M = KAPPA + TRACKING_MARGIN
+MAX_RMSE_AFTER_M = 0.010  # m
+MAX_SWITCH_DELAY_S = 1.0  # s: the slowest kinds (drift, stuck) need the piston to move kappa away
+
+
+def catalogue_path() -> Path:
+    return scenarios_dir() / f"{CATALOGUE}.yaml"
+
+
+def load_catalogue(path: Path | None = None) -> Scenario:
+    return load_scenario(str(path or catalogue_path()))
+
+
+@dataclass(frozen=True)
+class CatalogueRow:
+    """Figures of one fault kind (SI units; NaN where not applicable)."""
+
+    variant: str
+    fault: str  # human-readable kind and magnitude
+    onset_s: float
+    detected_by: str  # "flag", "switch", "flag+switch" or "-"
+    flag_delay_s: float
+    switch_delay_s: float
+    false_alarms: int  # flag rising edges before the onset
+    switches_before_onset: int  # feedback left the sensor before the onset
+    rmse_before_m: float
+    rmse_after_m: float
+    max_error_after_m: float
+    max_error_m: float  # over the whole run after the 2 s transient
+    ok: bool
+    why: str  # the failed bound(s), "" when ok
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in asdict(self).items()}
+
+
+def _describe(values: Mapping[str, Any]) -> str:
+    names = list(values.get("faults.names") or [])
+    if not names:
+        return "none"
+    n = names[0]
+    kind = str(values[f"faults.{n}.kind"])
+    start, end = float(values[f"faults.{n}.start"]), float(values.get(f"faults.{n}.end", math.inf))
+    window = f" for {end - start:g} s" if math.isfinite(end) else ""
+    extra = {
+        "step": lambda: f"+{values[f'faults.{n}.value']:g} m",
+        "ramp": lambda: f"{values[f'faults.{n}.rate']:g} m/s",
+        "sine": lambda: f"{values[f'faults.{n}.amplitude']:g} m at {values[f'faults.{n}.frequency']:g} Hz",
+        "gain": lambda: f"x {values[f'faults.{n}.value']:g}",
+        "noise": lambda: f"std {values[f'faults.{n}.std']:g} m",
+        "nonfinite": lambda: str(values.get(f"faults.{n}.replacement", "nan")),
+    }.get(kind, lambda: "")()
+    return f"{kind} {extra}{window}".strip().replace("  ", " ")
+
+
+def shifted_overrides(scenario: Scenario, variant: str, onset: float | None) -> dict[str, dict[str, Any]]:
+    """plant_sim overrides moving the variant's fault window to start at `onset` (s); {} for None."""
+    if onset is None:
+        return {}
+    values = scenario.node_params(variant)["plant_sim"]
+    out: dict[str, Any] = {}
+    for n in values.get("faults.names") or []:
+        start = float(values[f"faults.{n}.start"])
+        end = float(values.get(f"faults.{n}.end", math.inf))
+        out[f"faults.{n}.start"] = float(onset)
+        if math.isfinite(end):
+            out[f"faults.{n}.end"] = float(onset) + (end - start)
+    return {"plant_sim": out} if out else {}
+
+
+def judge(variant: str, fault: str, series: RunSeries) -> CatalogueRow:
+    """The catalogue's figures and bounds of one run (module docstring)."""
+    m = compute_metrics(series)
+    t = series.t
+    onset = m.fault_onset_s
+    has_fault = not math.isnan(onset)
+    before = t < onset if has_fault else np.ones(t.size, dtype=bool)
+    after = t >= onset if has_fault else np.zeros(t.size, dtype=bool)
+    on_sensor = np.isfinite(series.sensor) & (series.feedback == series.sensor)
+    # A reading the plant published (its injected value is finite) but the bag lacks was lost on the way to the
+    # recorder (best-effort sensor topic): no evidence either way, not a switch.
+    unknown = ~np.isfinite(series.sensor) & np.isfinite(series.injected_fault)
+    off_sensor = ~on_sensor & ~unknown
+    left = np.flatnonzero(off_sensor & after)
+    switch_delay = float(t[left[0]] - onset) if left.size else math.nan
+    switches_before = rising_edges(off_sensor[before])
+    flag_delay = m.detection_delay_s
+    by = [name for name, d in (("flag", flag_delay), ("switch", switch_delay)) if not math.isnan(d)]
+    problems: list[str] = []
+    if has_fault and not (switch_delay <= MAX_SWITCH_DELAY_S):
+        problems.append(f"switch delay {switch_delay:.3f} s > {MAX_SWITCH_DELAY_S:g} s (or never)")
+    if m.false_alarms_before_fault or switches_before:
+        problems.append(f"{m.false_alarms_before_fault} false alarm(s), {switches_before} early switch(es)")
+    max_after = m.max_error_after_fault_m if has_fault else m.max_error_m
+    if not max_after <= MAX_ERROR_AFTER_M:
+        problems.append(f"max |r - x| {max_after * 1e3:.1f} mm > {MAX_ERROR_AFTER_M * 1e3:.0f} mm")
+    if has_fault and not m.rmse_after_fault_m <= MAX_RMSE_AFTER_M:
+        problems.append(f"RMSE after {m.rmse_after_fault_m * 1e3:.1f} mm > {MAX_RMSE_AFTER_M * 1e3:.0f} mm")
+    return CatalogueRow(
+        variant=variant,
+        fault=fault,
+        onset_s=onset,
+        detected_by="+".join(by) if by else "-",
+        flag_delay_s=flag_delay,
+        switch_delay_s=switch_delay,
+        false_alarms=m.false_alarms_before_fault,
+        switches_before_onset=switches_before,
+        rmse_before_m=m.rmse_before_fault_m,
+        rmse_after_m=m.rmse_after_fault_m,
+        max_error_after_m=m.max_error_after_fault_m,
+        max_error_m=m.max_error_m,
+        ok=not problems,
+        why="; ".join(problems),
+    )
+
+
+def run_catalogue(
+    variants: Sequence[str] | None = None,
+    *,
+    duration: float | None = None,
+    onset: float | None = None,
+    graph: bool = False,
+    bags: Path | None = None,
+    scenario: Scenario | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[CatalogueRow]:
+    """Run the catalogue (all variants by default), in-process or through the graph (bags under `bags`)."""
+    sc = scenario or load_catalogue()
+    names = list(variants or sc.variant_names())
+    unknown = [v for v in names if v not in sc.variant_names()]
+    if unknown:
+        from eha_bringup.errors import CommandError
+
+        raise CommandError(f"no catalogue variant(s) {unknown}; variants: {', '.join(sc.variant_names())}")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="eha-faults-") as tmp:
+        bag_root = bags or Path(tmp)
+        for v in names:
+            if progress is not None:
+                progress(v)
+            ov = shifted_overrides(sc, v, onset)
+            fault = _describe({**sc.node_params(v)["plant_sim"], **ov.get("plant_sim", {})})
+            rows.append(judge(v, fault, _series(sc, v, ov, duration, graph, bag_root)))
+    return rows
+
+
+def _series(
+    sc: Scenario, variant: str, ov: Mapping[str, Mapping[str, Any]], duration: float | None, graph: bool, root: Path
+) -> RunSeries:
+    if not graph:
+        from eha_bringup.scenario.closed_loop import run_inprocess
+
+        return run_inprocess(sc, variant, duration=duration, overrides=ov).series()
+    from eha_bringup.errors import CommandError
+    from eha_bringup.graph.run import run_graph
+    from eha_bringup.results.report import read_run
+
+    bag = root / f"{sc.name}__{variant}"
+    res = run_graph(sc, variant, bag, duration=duration, overrides=ov)
+    if not res.ok:
+        raise CommandError(
+            f"graph run of '{variant}' failed (dead node {res.dead_node}, stalled {res.stalled}); logs in "
+            f"{bag.parent / ('.' + bag.name + '.logs')}"
+        )
+    return read_run(bag).series
+
+
+def _ms(x: float) -> str:
+    return "—" if math.isnan(x) else f"{x * 1e3:.0f}"
+
+
+def _mm(x: float) -> str:
+    return "—" if math.isnan(x) else f"{x * 1e3:.1f}"
+
+
+def render(rows: Sequence[CatalogueRow], command: str) -> str:
+    """Markdown table of the rows (what `eha faults` writes between the markers of docs/faults.md)."""
+    lines = [
+        f"Produced by `{command}` (kappa = {KAPPA * 1e3:.0f} mm; bounds: switch within "
+        f"{MAX_SWITCH_DELAY_S:g} s, no false alarm, max |r − x| after the onset ≤ {MAX_ERROR_AFTER_M * 1e3:.0f} mm, "
+        f"RMSE after ≤ {MAX_RMSE_AFTER_M * 1e3:.0f} mm).",
+        "",
+        "| fault | kind, magnitude | onset s | detected by | flag delay ms | switch delay ms | false alarms "
+        "(flag / switch) | RMSE before mm | RMSE after mm | max \\|r − x\\| after mm | bounds |",
+        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        onset = "—" if math.isnan(r.onset_s) else f"{r.onset_s:.3f}"
+        verdict = "met" if r.ok else f"**not met**: {r.why}"
+        lines.append(
+            f"| `{r.variant}` | {r.fault} | {onset} | {r.detected_by} | {_ms(r.flag_delay_s)} | "
+            f"{_ms(r.switch_delay_s)} | {r.false_alarms} / {r.switches_before_onset} | {_mm(r.rmse_before_m)} | "
+            f"{_mm(r.rmse_after_m)} | {_mm(r.max_error_after_m)} | {verdict} |"
+        )
+    return "\n".join(lines) + "\n"

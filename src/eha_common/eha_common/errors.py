@@ -1,0 +1,27 @@
+"""Exceptions shared by every eha package: the base class and the parameter-schema errors."""
+
+from __future__ import annotations
+
+
+class EhaError(Exception):
+    """Base class of every error raised by the eha-ftc cores."""
+
+
+class ParameterError(EhaError, ValueError):
+    """A parameter is invalid; the message names it and what is allowed."""
+
+
+class UnknownParameterError(ParameterError):
+    """A parameter name is not in the node's schema (a typo must not be ignored)."""
+
+
+class MissingParameterError(ParameterError):
+    """A required parameter has no value."""
+
+
+class ConfigFileError(EhaError):
+    """A parameter file cannot be read or does not have the `node: ros__parameters:` layout."""
+
+
+class InvalidCommandError(EhaError, ValueError):
+    """A motor command given to the plant core is not a finite voltage (filter it with CommandGuard)."""
