@@ -9,7 +9,6 @@
 
   <exec_depend>eha_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>eha_plant_sim</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

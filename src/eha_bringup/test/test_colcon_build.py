@@ -58,7 +58,7 @@ def test_every_console_script_is_installed_in_lib_pkg(install: Path) -> None:
 
 
 def test_config_is_installed_in_share(install: Path) -> None:
-    share = install / "eha_plant_sim" / "share" / "eha_plant_sim" / "config"
+    share = install / "eha_common" / "share" / "eha_common" / "config"
     for yaml_file in (ROOT / "config").glob("*.yaml"):
         assert (share / yaml_file.name).read_text() == yaml_file.read_text()
     for yaml_file in (ROOT / "config" / "faults").glob("*.yaml"):
@@ -66,13 +66,13 @@ def test_config_is_installed_in_share(install: Path) -> None:
 
 
 def test_installed_plant_sim_finds_its_config_through_the_ament_index(install: Path) -> None:
-    site = (
-        install / "eha_plant_sim" / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
-    )
+    pyver = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    site = install / "eha_common" / "lib" / pyver / "site-packages"
+    packages = ("eha_common", "eha_plant_sim")
     env = {
         **os.environ,
-        "PYTHONPATH": str(site),
-        "AMENT_PREFIX_PATH": str(install / "eha_plant_sim"),
+        "PYTHONPATH": os.pathsep.join(str(install / p / "lib" / pyver / "site-packages") for p in packages),
+        "AMENT_PREFIX_PATH": os.pathsep.join(str(install / p) for p in packages),
         "ROS_DOMAIN_ID": "79",
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
     }
@@ -86,9 +86,7 @@ def test_installed_plant_sim_finds_its_config_through_the_ament_index(install: P
         check=False,
     )
     module_file, cfg = probe.stdout.split()
-    assert module_file.startswith(str(site)) and cfg == str(
-        install / "eha_plant_sim" / "share" / "eha_plant_sim" / "config"
-    )
+    assert module_file.startswith(str(site)) and cfg == str(install / "eha_common" / "share" / "eha_common" / "config")
     exe = install / "eha_plant_sim" / "lib" / "eha_plant_sim" / "plant_sim"
     proc = subprocess.run(
         [sys.executable, str(exe), "--ros-args", "-p", "faults.names:=['f1']"],
@@ -102,9 +100,9 @@ def test_installed_plant_sim_finds_its_config_through_the_ament_index(install: P
 
 
 def test_installed_eha_finds_the_scenarios_and_the_catalogue(install: Path) -> None:
-    # Outside the source tree the scenarios come from eha_bringup's share (the defaults from eha_plant_sim's).
+    # Outside the source tree the scenarios come from eha_bringup's share (the defaults from eha_common's).
     pyver = f"python{sys.version_info.major}.{sys.version_info.minor}"
-    packages = ("eha_plant_sim", "eha_observer", "eha_belbic", "eha_ftc_switch", "eha_bringup")
+    packages = ("eha_common", "eha_plant_sim", "eha_observer", "eha_belbic", "eha_ftc_switch", "eha_bringup")
     env = {
         **os.environ,
         "PYTHONPATH": os.pathsep.join(str(install / p / "lib" / pyver / "site-packages") for p in packages),
@@ -112,7 +110,9 @@ def test_installed_eha_finds_the_scenarios_and_the_catalogue(install: Path) -> N
     }
     env.pop("EHA_CONFIG_DIR", None)
     code = (
-        "from eha_bringup import scenario, fault_catalogue as f; print(scenario.scenarios_dir()); "
+        "from eha_bringup.scenario import definition as scenario; "
+        "from eha_bringup.results import fault_catalogue as f; "
+        "print(scenario.scenarios_dir()); "
         "print(','.join(scenario.available_scenarios())); print(len(f.load_catalogue().variant_names()))"
     )
     probe = subprocess.run(
