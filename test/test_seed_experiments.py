@@ -10,9 +10,9 @@ from __future__ import annotations
 import pytest
 
 from eha_bringup.results.experiments import CHECKS, SEED_SCENARIOS, evaluate
-from eha_bringup.results.metrics import compute_metrics
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
+from eha_bringup.scenario.metrics import compute_metrics
 
 # The one figure this model cannot reproduce, kept visible as a strict xfail (docs/experiments.md):
 # the sensor's zero is at full retraction, so gain 0.7 hides 30 % of the ABSOLUTE position (~0.1 m at

@@ -13,7 +13,7 @@ import pytest
 from eha_bringup.cli import main as eha_main
 from eha_bringup.commands.faults import MARKER, default_doc
 from eha_bringup.results.fault_catalogue import MAX_ERROR_AFTER_M, judge, load_catalogue
-from eha_bringup.results.metrics import RunSeries
+from eha_bringup.scenario.metrics import RunSeries
 
 KINDS = ("step", "ramp", "sine", "gain", "stuck", "dropout", "noise", "nonfinite")
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from eha_bringup.results.metrics import RunSeries, compute_metrics, fault_onset, rising_edges
+from eha_bringup.scenario.metrics import RunSeries, compute_metrics, fault_onset, rising_edges
 
 
 def series(n: int = 1000, dt: float = 0.01) -> dict[str, np.ndarray]:

@@ -53,7 +53,7 @@ class SyntheticBag:
 
 
 def _qos(profile: Any) -> list[Any]:
-    from eha_bringup.graph.qos import to_rosbags_qos
+    from eha_bringup.bag.qos import to_rosbags_qos
 
     return [to_rosbags_qos(profile)]
 

@@ -145,8 +145,8 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from eha_bringup.graph.run import apply_dds_profile, graph_env, graph_params
-    from eha_bringup.scenario.definition import load_scenario, write_params_file
+    from eha_bringup.graph.run import apply_dds_profile, graph_env
+    from eha_bringup.scenario.definition import graph_params, load_scenario, write_params_file
     from eha_common.testing import random_domain_id
 
     apply_dds_profile()

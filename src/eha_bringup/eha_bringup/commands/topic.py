@@ -95,7 +95,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
     from eha_bringup.bag.message_types import message_class, message_to_plain
-    from eha_bringup.graph.qos import matching_qos
+    from eha_bringup.bag.qos import matching_qos
     from eha_bringup.graph.session import graph_session
 
     topic = _topic(args.topic)
@@ -153,7 +153,7 @@ class RateWindow:
 
 def cmd_hz(args: argparse.Namespace) -> int:
     from eha_bringup.bag.message_types import message_class
-    from eha_bringup.graph.qos import matching_qos
+    from eha_bringup.bag.qos import matching_qos
     from eha_bringup.graph.session import graph_session
 
     topic = _topic(args.topic)
@@ -193,7 +193,7 @@ def cmd_hz(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from eha_bringup.graph.qos import describe
+    from eha_bringup.bag.qos import describe
     from eha_bringup.graph.session import graph_session
 
     topic = _topic(args.topic)

@@ -29,7 +29,7 @@ import yaml
 
 from eha_bringup.errors import CommandError
 from eha_bringup.graph.launcher import GraphLauncher, NodeProcess
-from eha_bringup.scenario.definition import NODES, Scenario, write_params_file
+from eha_bringup.scenario.definition import NODES, Scenario, graph_params, write_params_file
 
 _GRACE_S = 0.3  # wait after the last command for in-flight messages to reach the recorder
 _CATCH_UP_S = 60.0  # ceiling on waiting for the recorder to take the run's last sample (10 s after Ctrl-C)
@@ -66,20 +66,6 @@ class GraphRunResult:
     @property
     def cycles_per_s(self) -> float:
         return self.sim_time_s / 1e-3 / self.wall_time_s if self.wall_time_s > 0 else 0.0
-
-
-def graph_params(
-    scenario: Scenario, variant: str, mode: str, duration: float, overrides: Mapping[str, Mapping[str, Any]] | None
-) -> dict[str, dict[str, Any]]:
-    """Every node's parameters for a graph run: scenario layers + clock mode + the plant's stop time."""
-    params = scenario.node_params(variant, overrides)
-    for node in NODES:
-        for key in ("clock_mode", "sync"):  # the switch calls its lockstep/realtime matching "sync"
-            if key in params[node]:
-                params[node][key] = mode
-    params["plant_sim"]["stop_time"] = float(duration)
-    params["plant_sim"]["start_mode"] = "on_request"  # started once the recorder listens to every topic
-    return params
 
 
 def expected_topics() -> tuple[str, ...]:

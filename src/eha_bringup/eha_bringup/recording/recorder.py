@@ -44,8 +44,8 @@ from rclpy.subscription import Subscription
 from eha_bringup.bag import cdr
 from eha_bringup.bag import writer as bag_writer
 from eha_bringup.bag.message_types import message_class
+from eha_bringup.bag.qos import matching_qos, to_rosbags_qos
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
-from eha_bringup.graph.qos import matching_qos, to_rosbags_qos
 
 EHA_PREFIX = "/eha/"
 ALWAYS_RECORDED = ("/clock", "/diagnostics")

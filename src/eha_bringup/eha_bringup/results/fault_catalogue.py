@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from eha_bringup.results.metrics import RunSeries, compute_metrics, rising_edges
+from eha_bringup.scenario.metrics import RunSeries, compute_metrics, rising_edges
 from eha_bringup.scenario.definition import Scenario, load_scenario, scenarios_dir
 
 CATALOGUE = "catalogue/sensor_faults"  # under config/scenarios

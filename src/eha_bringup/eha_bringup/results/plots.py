@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eha_bringup.results.metrics import RunSeries
+from eha_bringup.scenario.metrics import RunSeries
 
 _STYLES = ("-", "--", "-.", ":")
 _COLORS = ("k", "tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange")

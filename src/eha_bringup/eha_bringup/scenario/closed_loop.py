@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from eha_bringup.results.metrics import RunSeries
 from eha_bringup.scenario.definition import Scenario
+from eha_bringup.scenario.metrics import RunSeries
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -178,7 +178,7 @@ def run_inprocess(
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> LoopLog:
     """Run one scenario variant with the cores only (no ROS)."""
-    from eha_bringup.graph.run import graph_params
+    from eha_bringup.scenario.definition import graph_params
 
     duration = scenario.duration if duration is None else float(duration)
     params = graph_params(scenario, variant, "lockstep", duration, overrides)

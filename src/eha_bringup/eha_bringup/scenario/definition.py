@@ -195,3 +195,17 @@ def write_params_file(params: Mapping[str, Mapping[str, Any]], path: Path) -> Pa
     """Write the nodes' parameters as one params file (string values quoted, see _QuotedStrings)."""
     path.write_text(yaml.dump(params_document(params), Dumper=_QuotedStrings, sort_keys=True))
     return path
+
+
+def graph_params(
+    scenario: Scenario, variant: str, mode: str, duration: float, overrides: Mapping[str, Mapping[str, Any]] | None
+) -> dict[str, dict[str, Any]]:
+    """Every node's parameters for a graph run: scenario layers + clock mode + the plant's stop time."""
+    params = scenario.node_params(variant, overrides)
+    for node in NODES:
+        for key in ("clock_mode", "sync"):  # the switch calls its lockstep/realtime matching "sync"
+            if key in params[node]:
+                params[node][key] = mode
+    params["plant_sim"]["stop_time"] = float(duration)
+    params["plant_sim"]["start_mode"] = "on_request"  # started once the recorder listens to every topic
+    return params
