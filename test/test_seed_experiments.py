@@ -14,10 +14,8 @@ from eha_bringup.results.metrics import compute_metrics
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
 
-# The one figure this model cannot reproduce, kept visible as a strict xfail (docs/experiments.md):
-# the sensor's zero is at full retraction, so gain 0.7 hides 30 % of the ABSOLUTE position (~0.1 m at
-# 0.25 m) and the error without FTC grows ~9x, not by the seed's 30 %.
-KNOWN_UNMET = {("gain_07_multistep__ftc_off", "FTC off: 30% +- 15% more error")}
+# The figures this model does not reproduce are listed, with the reason, in one place:
+# eha_bringup.results.experiments.KNOWN_DEVIATIONS (docs/experiments.md); they are kept visible as xfails.
 
 
 @pytest.fixture(scope="module")
@@ -36,9 +34,9 @@ def metrics() -> dict[str, dict]:
 def test_acceptance_figure(metrics: dict[str, dict], check) -> None:  # type: ignore[no-untyped-def]
     (result,) = [r for r in evaluate(metrics) if r.run == check.run and r.what == check.what]
     print(f"{check.run}: {check.what}: {result.measured}")
-    if (check.run, check.what) in KNOWN_UNMET:
-        assert not result.passed, "a known-unmet figure now passes: update KNOWN_UNMET and docs/experiments.md"
-        pytest.xfail(f"known unmet: {result.measured}")
+    if result.known_deviation is not None:
+        assert not result.passed, "a known deviation now passes: update KNOWN_DEVIATIONS and docs/experiments.md"
+        pytest.xfail(f"known deviation: {result.measured} ({result.known_deviation})")
     assert result.passed, result.measured
 
 

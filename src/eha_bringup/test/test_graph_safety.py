@@ -128,20 +128,29 @@ def test_controller_killed_realtime_plant_stops_the_pump(tmp_path: Path) -> None
     delay = float(kv["watchdog_trip_delay_ms"]) / 1e3
     assert kv["applied_voltage"] == "0" and kv["last_voltage"] == "0", kv  # the pump is stopped at the end
     assert 0.049 - 1e-5 <= delay <= 0.05 + 1e-9, delay  # ... within 50 ms of the last valid command
+    # The hold follows the controller's last command: nothing was commanded from the hold on (a command stamped
+    # at or after the trip sample would mean the controller was still answering when the plant held).
+    commands = msgs[topics.COMMAND]
+    last_cmd_ns = max(stamp(m) for _t, m in commands)
+    assert last_cmd_ns < trip_ns, ((last_cmd_ns - t0) / 1e9, trip_t)
+    # ... and that last command is the kill's: the hold comes at most the 50 ms timeout after the kill, plus
+    # the command transport lag measured in this run (the recorder's receive time minus the stamp, which bounds
+    # how late the plant can have received the last command and the start request): no fixed wall margin.
+    lag = max(0.0, max((t - stamp(m)) / 1e9 for t, m in commands))
+    assert trip_t - death <= 0.05 + 2 * lag + 2e-3, (death, trip_t, lag)
     if death < trip_t:
         print(
             f"\ncontroller killed at t = {death:.3f} s; plant hold from t = {trip_t:.3f} s "
             f"({(trip_t - death) * 1e3:.1f} ms after the kill), {delay * 1e3:.2f} ms after the last valid command; "
-            f"detection lag {kv['watchdog_detection_lag_ms']} ms"
+            f"detection lag {kv['watchdog_detection_lag_ms']} ms, command transport lag <= {lag * 1e3:.1f} ms"
         )
     else:
-        # A loaded machine delayed the controller past the timeout before the kill: the plant was already in
-        # hold and no fresh command resumed it before the controller died. The hold that stops the pump at the
-        # end is then that trip; it lasted through the kill (checked below: no motion from 20 ms after it).
+        # A loaded machine delayed the controller past the timeout just before the kill: its last command was
+        # the one above, the plant held 50 ms later and no command resumed it before the controller died.
         print(
             f"\nplant in hold from t = {trip_t:.3f} s ({delay * 1e3:.2f} ms after the last valid command, trip "
             f"{kv['watchdog_trips']} of the run, on a loaded machine) when the controller was killed"
-            f" at t = {death:.3f} s"
+            f" at t = {death:.3f} s; the controller's last command was stamped t = {(last_cmd_ns - t0) / 1e9:.3f} s"
         )
     # After the trip the piston is hydraulically locked: 20 ms later only the residual creep (< 0.5 mm/s; see
     # test_plant_safety) is left.

@@ -75,3 +75,29 @@ def test_missed_detection_and_no_fault_run() -> None:
     clean = compute_metrics(RunSeries(**series()))
     assert math.isnan(clean.fault_onset_s) and not clean.missed_detection
     assert clean.as_dict()["rmse_after_fault_m"] is None
+
+
+@pytest.mark.parametrize(
+    ("hit_at", "value", "expected"),
+    [
+        (slice(100, 110), 0.0005, False),  # bottom stop at start-up (t = 1 s), before the onset at 5 s
+        (slice(400, 499), 0.4995, False),  # top stop just before the onset
+        (slice(500, 501), 0.0015, True),  # 1.5 mm from the bottom at the onset sample itself
+        (slice(800, 900), 0.4985, True),  # 1.5 mm from the top (stroke 0.5 m) after the onset
+        (slice(800, 900), 0.0025, False),  # 2.5 mm from the bottom: outside the 2 mm margin
+    ],
+)
+def test_end_stop_counted_from_the_fault_onset(hit_at: slice, value: float, expected: bool) -> None:
+    s = series()
+    s["injected_fault"][500:] = 0.05
+    s["position"][hit_at] = value
+    assert compute_metrics(RunSeries(**s)).hit_end_stop is expected
+
+
+def test_end_stop_in_a_fault_free_run_counts_after_the_transient() -> None:
+    s = series()
+    s["position"][50:60] = 0.0  # start-up excursion at t = 0.5 s: inside the 2 s transient
+    assert not compute_metrics(RunSeries(**s)).hit_end_stop
+    s["position"][250] = 0.5  # t = 2.5 s
+    s["position"][260] = np.nan  # a lost truth sample is not a hit
+    assert compute_metrics(RunSeries(**s)).hit_end_stop

@@ -5,7 +5,8 @@ The observer node (in this process, on the play process's domain) processes samp
 messages and the command of k-1 are in (lockstep, eha_observer.sample_sync); the player sends sample k's
 sensors and command 2 ms apart (rate 0.5). Sensor topics are best effort: the test records which samples
 the node processed complete and compares d^s on every stamp up to the first incomplete one (a lost message
-changes the filter's state from there on); with nothing lost that is every sample."""
+changes the filter's state from there on); with nothing lost that is every sample, and the window must reach
+past the fault."""
 
 from __future__ import annotations
 
@@ -28,12 +29,13 @@ pytestmark = pytest.mark.ros
 NS = 1_000_000_000
 CAL = 0.5  # s: short start-up calibration so most of the 2.5 s run is the UIO path
 N = 2500
+FAULT_AT_S = 1.5
 
 
 def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
     # No capsys here: rclpy's EventsExecutor needs real file descriptors for stdout / stderr.
     bag = tmp_path / "lockstep"
-    write_closed_loop_bag(bag, duration=N / 1000, faults=[StepFault(name="f", start=1.5, value=0.05)], seed=8)
+    write_closed_loop_bag(bag, duration=N / 1000, faults=[StepFault(name="f", start=FAULT_AT_S, value=0.05)], seed=8)
     out = tmp_path / "tune"
     rc = main(
         [
@@ -87,8 +89,11 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
     upto = incomplete[0] if incomplete else max(offline) + 1
     compared = [s for s in live if s < upto]
     print(f"compared {len(compared)} of {N} samples; node sync counters: {node.sync.counters}")
-    assert len(compared) >= N // 2, f"too many lost messages to compare: first incomplete sample at {upto / NS} s"
+    # The comparison must cover the fault (onset 1.5 s) and d^s's response to it, 0.1 s on.
+    assert compared and max(compared) >= FAULT_AT_S * NS + 100_000_000, (
+        f"compared window ends before the fault: first incomplete sample at {upto / NS} s"
+    )
     diff = max(abs(live[s] - offline[s]) for s in compared)
     assert diff <= 1e-9
-    # The comparison covers the fault: d^s moved by about 50 mm.
-    assert max(abs(live[s]) for s in compared) > 0.04 or upto < 1.5 * NS
+    # ... and d^s moved there by about the fault's 50 mm.
+    assert max(abs(live[s]) for s in compared if s >= FAULT_AT_S * NS) > 0.04

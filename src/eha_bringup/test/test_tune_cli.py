@@ -281,4 +281,3 @@ def test_bad_input_is_named(bags: dict[str, Path], tmp_path: Path, capsys: pytes
     assert rc == 2 and "unknown parameter 'detector.kapa'" in err
     rc, _, err = tune([str(bags["nofault_1"]), "--fault-free", "other=1:2"], capsys)
     assert rc == 2 and "no bag named 'other'" in err
-    assert topics.TRUTH  # the bags carry ground truth; their names are the directory names

@@ -120,16 +120,26 @@ def rig(ctx: Context) -> Iterator[Rig]:
 
 
 def _drive(rig: Rig, run: ClosedLoopRun, n: int, skip: dict[int, tuple[int, ...]]) -> None:
-    """Lockstep: sample k (all parts but `skip[k]`) + command of k - 1, then wait for estimate k."""
+    """Lockstep: sample k (all parts but `skip[k]`) + command of k - 1, then wait for estimate k. A sample
+    with parts withheld is given up when the next sample's parts arrive (an event the test causes, not a wall
+    timeout): its estimate is awaited after sample k + 1 has been sent."""
     for k in range(n):
         if k > 0:
             rig.send_command(k - 1, run.voltage[k - 1])
         rig.send_sample(k, run.measured[k], skip.get(k, ()))
-        assert rig.wait_for(k), f"no estimate for sample {k}"
+        if k in skip and k + 1 < n:
+            continue
+        for j in range(k, -1, -1):
+            assert rig.wait_for(j), f"no estimate for sample {j}"
+            if j - 1 not in skip:
+                break
 
 
 def test_lockstep_outputs_equal_the_core(rig: Rig, run: ClosedLoopRun) -> None:
-    skip = {200: (2,), 201: (0, 3)}  # dropped messages: processed after sample_timeout as dropouts
+    # Dropped messages: the sample is processed as dropouts when a later sample's part arrives. The wall
+    # timeout is set far beyond any scheduling delay, so the count below is exactly the parts withheld.
+    assert rig.node.set_parameters([Parameter("sample_timeout", value=60.0)])[0].successful
+    skip = {200: (2,), 201: (0, 3)}
     valid = np.ones((N, 4), dtype=bool)
     valid[200, 2] = False
     valid[201, [0, 3]] = False
@@ -171,7 +181,8 @@ def test_duplicates_are_answered_from_the_cache(rig: Rig, run: ClosedLoopRun) ->
     assert rig.wait_for(0, count=31)
     again = rig.estimates[30]
     assert _ns(again) == 25 * MS and list(again.position) == list(before[25].position)
-    assert testing.spin_until(rig.exe, lambda: False, 0.05) is False  # no further output
+    # No further output: one re-publish per duplicate (spinning long enough for a second one to arrive).
+    assert not testing.spin_until(rig.exe, lambda: len(rig.estimates) > 31, 0.2)
     assert len(rig.estimates) == 31
     # ... and the stream continues where it was: sample 30 is the next step, not a repeat.
     rig.send_command(29, run.voltage[29])

@@ -5,7 +5,8 @@ plant's. Figures (all timed in this run, interleaved, best of --repeats):
 
     belbic_us, pid_us               PositionController.step (guard + core + signals), microseconds
     numpy_belbic_us                 the same BELBIC step written with numpy arrays (the alternative design;
-                                    checked to give the same commands as the float core)
+                                    checked to give the same commands as the float core), its work vectors
+                                    allocated once and updated in place (no per-step array building)
     speedup_vs_numpy                numpy_belbic_us / belbic_us           (> 1: plain floats are faster)
     belbic_over_plant_step          belbic_us / (PlantSimulator.measure + step) microseconds
 """
@@ -45,6 +46,15 @@ class NumpyBelbic:
         self.iu = 0.0
         self.prev_out = 0.0
         self.prev_rew = 0.0
+        # Work vectors allocated once and written in place: the step allocates nothing per sample for its
+        # signals (an np.append / np.array per step would charge numpy for allocations the design need not make).
+        self.s4 = np.zeros(4)  # [S (3), max S]
+        self.s = self.s4[:3]  # view: S = k_s * [e, iu, r]
+        self.raw = np.zeros(3)
+        self.a = np.zeros(4)
+        self.dv = np.zeros(4)
+        self.dw = np.zeros(3)
+        self.rew_in = np.zeros(3)
 
     def step(self, r: float, y: float) -> float:
         np, c = self.np, self.c
@@ -55,37 +65,45 @@ class NumpyBelbic:
         frozen = self.freeze(e, self.prev_out, lim) or self.freeze(e, self.prev_rew, lim)
         ie = self.ie.update(e, frozen)
         de = self.der.update(e)
-        s = self.k_s * np.array([e, self.iu, r / c.length_unit])
-        s4 = np.append(s, s.max())
-        a = s4 * self.V
+        s, s4, a = self.s, self.s4, self.a
+        raw = self.raw
+        raw[0], raw[1], raw[2] = e, self.iu, r / c.length_unit
+        np.multiply(self.k_s, raw, out=s)
+        s4[3] = s.max()
+        np.multiply(s4, self.V, out=a)
         sum_aj = a[:3].sum()
         sum_a = a.sum()
         sum_o = float(s @ self.W)
         out = sum_a - sum_o
-        u = float(np.clip(out * c.command_unit, -lim_v, lim_v))
-        rew_raw = float(self.k_r @ np.array([e, ie, de]))
-        rew = float(np.clip(rew_raw, -lim, lim))
+        u = float(min(max(out * c.command_unit, -lim_v), lim_v))
+        rew_in = self.rew_in
+        rew_in[0], rew_in[1], rew_in[2] = e, ie, de
+        rew_raw = float(self.k_r @ rew_in)
+        rew = min(max(rew_raw, -lim), lim)
         dt = c.conditioning.dt
         # The core's step-size limit (docs/controller.md "Discretisation").
         mu_a, ss4 = dt * c.alpha, float(s4 @ s4)
         mu_a = 1.0 / ss4 if mu_a * ss4 > 1.0 else mu_a
         mu_o, ss = dt * c.beta, float(s @ s)
         mu_o = 1.0 / ss if mu_o * ss > 1.0 else mu_o
-        self.V = np.minimum(self.V + mu_a * np.maximum(0.0, s4 * (rew - sum_a)), c.amygdala_weight_max)
+        dv = self.dv
+        np.multiply(s4, rew - sum_a, out=dv)
+        np.maximum(dv, 0.0, out=dv)
+        dv *= mu_a
+        dv += self.V
+        np.minimum(dv, c.amygdala_weight_max, out=self.V)
         target = sum_a if c.ofc_sees_thalamus else sum_aj
         if abs(rew) > c.reward_zero_band / c.command_unit:
             r_o = max(0.0, target - rew) - sum_o
         else:
             r_o = max(0.0, target - sum_o)
         lw = c.orbitofrontal_weight_limit
-        self.W = np.clip(self.W + mu_o * r_o * s, -lw, lw)
-        self.iu = float(
-            np.clip(
-                self.iu + u / c.command_unit * dt,
-                -c.command_integral_limit / c.command_unit,
-                c.command_integral_limit / c.command_unit,
-            )
-        )
+        dw = self.dw
+        np.multiply(s, mu_o * r_o, out=dw)
+        dw += self.W
+        np.clip(dw, -lw, lw, out=self.W)
+        iu_lim = c.command_integral_limit / c.command_unit
+        self.iu = float(min(max(self.iu + u / c.command_unit * dt, -iu_lim), iu_lim))
         self.prev_out = out
         self.prev_rew = rew_raw
         return u

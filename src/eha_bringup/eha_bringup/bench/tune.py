@@ -14,9 +14,10 @@ not timed), then measures, in this run:
                     adds to the one pass it needs
 
 Figures: realtime factors (recorded seconds per wall second) of the pass, of read + pass and of the plant
-integrator; sweep_over_pass and sweep_10x_kappas_over_pass measured end to end (noisy on a shared machine:
-the pass itself varies by 10-50 % between repetitions), and sweep_over_pass_from_parts = (pass + evaluation)
-/ pass from the best of each, which the target uses (pass >= 100x real time, 50-value sweep <= 1.2 x pass).
+integrator; sweep_over_pass and sweep_10x_kappas_over_pass measured end to end (best of the interleaved
+repetitions of each), which the sweep target judges (the figure a user sees: 50-value sweep <= 1.2 x pass;
+pass >= 100x real time), and, for the reader, sweep_over_pass_from_parts = (pass + evaluation) / pass from the
+best of each (what the sweep would cost without timing noise between its parts).
 """
 
 from __future__ import annotations
@@ -132,5 +133,5 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "target_realtime_factor": TARGET_REALTIME_FACTOR,
         "target_sweep_over_pass": TARGET_SWEEP_RATIO,
         "meets_realtime_target": recorded / pass_ref >= TARGET_REALTIME_FACTOR,
-        "meets_sweep_target": (pass_ref + eval50_s) / pass_ref <= TARGET_SWEEP_RATIO,
+        "meets_sweep_target": sweep50_s / pass_ref <= TARGET_SWEEP_RATIO,
     }

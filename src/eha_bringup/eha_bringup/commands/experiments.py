@@ -4,6 +4,10 @@ This is the project's main job (`./scripts/run_experiments.sh`): every variant o
 sine, (b) gain 0 on the saw, (c) gain 0.7 on the multi-steps (FTC on / off) and (d) the kappa sweep, each
 run through the four node processes in lockstep and recorded to a bag; then `eha report` on those bags, a
 summary table and the acceptance checks.
+
+Exit code: 0 when every run completed and every check that ran passed or is a documented known deviation
+(eha_bringup.results.experiments.KNOWN_DEVIATIONS, reported as such); 1 when a run did not complete or a
+check failed that is not one of those; 2 on bad arguments.
 """
 
 from __future__ import annotations
@@ -35,7 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def main(args: argparse.Namespace) -> int:
-    from eha_bringup.results.experiments import SEED_SCENARIOS, checks_table, evaluate, summary_table
+    from eha_bringup.results.experiments import (
+        SEED_SCENARIOS,
+        checks_table,
+        evaluate,
+        summary_table,
+        unexpected_failures,
+    )
 
     scenarios = args.scenarios or list(SEED_SCENARIOS)
     unknown = [s for s in scenarios if s not in SEED_SCENARIOS]
@@ -51,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
     for scen in scenarios:
         run_rows += run_variants(args, scen)
     if args.no_ros:
-        metrics = {r["run"]: r for r in run_rows}
+        metrics = {r["run"].removesuffix(args.tag) if args.tag else r["run"]: r for r in run_rows}
         figures: dict[str, str] = {}
     else:
         from eha_bringup.results.report import report
@@ -68,7 +78,12 @@ def main(args: argparse.Namespace) -> int:
     failed_runs = [r["run"] for r in run_rows if not r.get("ok", True)]
     n_pass = sum(1 for c in results if c.passed)
     n_run = sum(1 for c in results if c.passed is not None)
-    print(f"checks: {n_pass} of {n_run} passed ({len(results) - n_run} not run)")
+    failed = unexpected_failures(results)
+    n_known = sum(1 for c in results if c.passed is False and c.known_deviation is not None)
+    print(
+        f"checks: {n_pass} of {n_run} passed, {n_known} known deviation(s), {len(failed)} failed "
+        f"({len(results) - n_run} not run)"
+    )
     if not args.no_ros:
         print(f"bags:    {args.bags}/")
         print(f"report:  {args.bags / 'report'}/ (metrics JSON per run, summary.json)")
@@ -84,8 +99,9 @@ def main(args: argparse.Namespace) -> int:
         _write_docs(args.write_docs, table, checks, how, args)
     if failed_runs:
         print(f"eha experiments: runs that did not complete: {failed_runs}", file=sys.stderr)
-        return 1
-    return 0
+    for c in failed:
+        print(f"eha experiments: FAIL {c.run}: {c.what} ({c.measured})", file=sys.stderr)
+    return 1 if failed_runs or failed else 0
 
 
 def _write_docs(path: Path, table: str, checks: str, how: str, args: argparse.Namespace) -> None:

@@ -78,9 +78,20 @@ def fault_onset(t: FloatArray, injected_fault: FloatArray) -> float | None:
     return float(t[idx[0]]) if idx.size else None
 
 
+END_STOP_MARGIN = 2e-3  # m: a true position this close to either end of the stroke counts as an end-stop hit
+
+
+def _hit_end_stop(position: FloatArray, stroke: float) -> bool:
+    """True if the piston came within END_STOP_MARGIN of 0 or of `stroke` in these samples (NaN ignored)."""
+    x = position[np.isfinite(position)]
+    return bool(np.any(x < END_STOP_MARGIN) or np.any(x > stroke - END_STOP_MARGIN))
+
+
 def compute_metrics(run: RunSeries, transient_s: float = 2.0, onset: float | None = None) -> RunMetrics:
     """Metrics of a run; the first `transient_s` seconds (start-up, BELBIC weights at 0) are excluded
-    from the tracking figures but not from the false-alarm count."""
+    from the tracking figures but not from the false-alarm count. `hit_end_stop` looks at the samples
+    from the fault onset on (what the fault did; a start-up excursion is not the fault's), or, in a
+    fault-free run, at the samples after the transient."""
     t = run.t
     err = run.reference - run.position
     onset = fault_onset(t, run.injected_fault) if onset is None else onset
@@ -105,7 +116,6 @@ def compute_metrics(run: RunSeries, transient_s: float = 2.0, onset: float | Non
     dt = float(np.median(np.diff(t))) if t.size > 1 else math.nan
     est_err_after = np.abs(run.estimate - run.position)[after] if after.any() else np.array([])
     est_err_after = est_err_after[np.isfinite(est_err_after)]
-    margin = 2e-3
     return RunMetrics(
         samples=int(t.size),
         duration_s=float(t[-1] - t[0]) if t.size else 0.0,
@@ -122,6 +132,6 @@ def compute_metrics(run: RunSeries, transient_s: float = 2.0, onset: float | Non
         flagged_fraction_before_fault=float(np.mean(pre_flags)) if pre_flags.size else 0.0,
         control_effort_rms_v=_rms(run.command[np.isfinite(run.command)]),
         control_effort_integral_vs=float(np.nansum(np.abs(run.command)) * dt),
-        hit_end_stop=bool(np.any(run.position < margin) or np.any(run.position > run.stroke - margin)),
+        hit_end_stop=_hit_end_stop(run.position[after if onset is not None else steady], run.stroke),
         estimate_error_max_after_fault_m=float(np.max(est_err_after)) if est_err_after.size else math.nan,
     )
