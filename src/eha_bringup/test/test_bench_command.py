@@ -35,7 +35,13 @@ def test_plant_bench_prints_one_json_line(capsys: pytest.CaptureFixture[str]) ->
         assert r[key] > 0.0
     # accuracy against Radau per interval (independent reference): a few micrometres, well under 0.1 bar RMS
     assert r["max_pos_err_m"] < 5e-5 and r["p_rms_err_bar"] < 0.1
-    assert r["baseline"]["scaled"] is False and r["baseline"]["rtol"] == 1e-9
+    assert r["reference"]["rtol"] == 1e-9 and r["reference"]["seconds"] == pytest.approx(1.2)
+    # The speed-up is judged against Radau at the loosest ladder tolerance as accurate as the integrator: that
+    # rung's error is within the integrator's, every looser rung's is not.
+    base, ladder = r["baseline"], r["baseline"]["ladder"]
+    assert base["seconds"] == pytest.approx(1.2) and 1e-9 < base["rtol"] <= 1e-4
+    assert ladder[-1]["rtol"] == base["rtol"] and base["max_pos_err_m"] <= r["max_pos_err_m"]
+    assert all(rung["max_pos_err_m"] > r["max_pos_err_m"] for rung in ladder[:-1])
     cov = r["coverage_baseline"]
     assert cov["extend_s"] > 0.5 and cov["standstill_s"] > 0.2 and cov["relief_s"] > 0.05  # up to the top stop
 

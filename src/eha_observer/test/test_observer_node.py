@@ -138,7 +138,7 @@ def _drive(rig: Rig, run: ClosedLoopRun, n: int, skip: dict[int, tuple[int, ...]
 def test_lockstep_outputs_equal_the_core(rig: Rig, run: ClosedLoopRun) -> None:
     # Dropped messages: the sample is processed as dropouts when a later sample's part arrives. The wall
     # timeout is set far beyond any scheduling delay, so the count below is exactly the parts withheld.
-    assert rig.node.set_parameters([Parameter("sample_timeout", value=60.0)])[0].successful
+    assert rig.node.set_parameters([Parameter("sample_timeout", value=10.0)])[0].successful  # the schema maximum
     skip = {200: (2,), 201: (0, 3)}
     valid = np.ones((N, 4), dtype=bool)
     valid[200, 2] = False

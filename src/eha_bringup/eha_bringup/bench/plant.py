@@ -3,12 +3,19 @@
 Input (30 s, repeated for longer runs): standstill, +6 V into the top end stop (pump-line relief),
 standstill, -4 V retraction, fast and slow sinusoids (mode changes), a +-3 V square wave, a staircase,
 -6 V into the bottom end stop (relief in retraction), standstill. The first 3 s alone already contain
-both valve modes, relief and standstill, so the Radau baseline may be timed on that slice and scaled.
+both valve modes, relief and standstill, so the Radau runs may be confined to that slice.
 
-Figures: rtf = simulated s / wall s of the integrator (ZohIntegrator.simulate); rtf_simulator the same for
-PlantSimulator.measure + step (noise, faults, Python per sample: what the node and runner pay);
-speedup_vs_solve_ivp = (Radau wall per simulated s) / (integrator wall per simulated s); errors of the
-integrator's states against the Radau states at every sample of the baseline slice.
+Figures: rtf = simulated s / wall s of the integrator (ZohIntegrator.simulate) over --duration; rtf_simulator
+the same for PlantSimulator.measure + step (noise, faults, Python per sample: what the node and runner pay).
+
+Accuracy: the integrator's states against a tight Radau reference (rtol --rtol = 1e-9, atol ATOL) at every
+sample of the slice [0, --baseline-seconds] (max_pos_err_m, p_rms_err_bar, ...).
+
+Speed-up: a user replacing the integrator with solve_ivp would ask for the accuracy they get now, not for
+1e-9. So Radau is run at a tolerance matched to the integrator's MEASURED error: the loosest rtol of the
+ladder --loosest-rtol, /10, ... (atol scaled with it) whose position error against the tight reference is no
+larger than the integrator's. speedup_vs_solve_ivp = matched Radau wall / integrator wall, both on the same
+slice (no scaling); speedup_vs_tight_radau the same against the tight reference (for the reader).
 """
 
 from __future__ import annotations
@@ -32,10 +39,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--baseline-seconds",
         type=float,
         default=3.0,
-        help="Radau baseline slice [s] from t = 0, timed and scaled to --duration (default 3; = duration for all)",
+        help="slice [s] from t = 0 of the Radau runs, the errors and the speed-up (default 3; = duration for all)",
     )
     parser.add_argument("--substeps", type=int, help="SDIRK2 sub-steps per sample (default: config)")
-    parser.add_argument("--rtol", type=float, default=1e-9, help="Radau relative tolerance (default 1e-9)")
+    parser.add_argument("--rtol", type=float, default=1e-9, help="tight Radau reference's rtol (default 1e-9)")
+    parser.add_argument(
+        "--loosest-rtol",
+        type=float,
+        default=1e-4,
+        help="first rtol of the matched-tolerance ladder (x0.1 per rung, default 1e-4)",
+    )
 
 
 def bench_voltage(t: float) -> float:
@@ -81,8 +94,9 @@ def coverage(states: Any, voltages: Any, params: Any, dt: float) -> dict[str, fl
     }
 
 
-def radau_reference(params: Any, x0: Any, voltages: Any, dt: float, rtol: float) -> Any:
-    """States at every sample from scipy Radau restarted on each ZOH interval, shape (n + 1, 5)."""
+def radau_reference(params: Any, x0: Any, voltages: Any, dt: float, rtol: float, atol_scale: float = 1.0) -> Any:
+    """States at every sample from scipy Radau restarted on each ZOH interval, shape (n + 1, 5);
+    absolute tolerances ATOL * `atol_scale`."""
     import numpy as np
     from scipy.integrate import solve_ivp
 
@@ -90,7 +104,7 @@ def radau_reference(params: Any, x0: Any, voltages: Any, dt: float, rtol: float)
     from eha_plant_sim.integrator import mode_for
 
     p = params.to_array()
-    atol = np.array(ATOL)
+    atol = np.array(ATOL) * atol_scale
     out = np.empty((len(voltages) + 1, model.NX))
     out[0] = x = np.array(x0, dtype=float)
     for k, v in enumerate(voltages):
@@ -110,6 +124,34 @@ def radau_reference(params: Any, x0: Any, voltages: Any, dt: float, rtol: float)
     return out
 
 
+def matched_radau(
+    params: Any, x0: Any, voltages: Any, dt: float, ref: Any, target_pos_err: float, loosest: float, tight: float
+) -> dict[str, Any]:
+    """Radau on the ladder rtol = loosest, loosest/10, ... (> tight; atol = ATOL * rtol / tight): the first rung
+    whose max position error against `ref` is <= `target_pos_err`, timed; every rung tried is listed."""
+    import numpy as np
+
+    rungs: list[dict[str, Any]] = []
+    rtol = loosest
+    while rtol > tight * 1.0001:
+        w0 = time.perf_counter()
+        x = radau_reference(params, x0, voltages, dt, rtol, rtol / tight)
+        wall = time.perf_counter() - w0
+        err = float(np.max(np.abs(x[:, 1] - ref[:, 1])))
+        rungs.append({"rtol": rtol, "max_pos_err_m": err, "wall_s": round(wall, 3)})
+        if err <= target_pos_err:
+            return {
+                "rtol": rtol,
+                "atol": [a * rtol / tight for a in ATOL],
+                "max_pos_err_m": err,
+                "wall_s": wall,
+                "ladder": rungs,
+            }
+        rtol /= 10.0
+    # No rung is as accurate as the integrator: the tight reference itself is the matched baseline.
+    return {"rtol": tight, "atol": list(ATOL), "max_pos_err_m": 0.0, "wall_s": math.nan, "ladder": rungs}
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
 
@@ -121,6 +163,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise CommandError(f"--duration must be positive, got {args.duration!r}")
     if not 0.0 < args.baseline_seconds <= args.duration:
         raise CommandError(f"--baseline-seconds must be in (0, {args.duration:g}], got {args.baseline_seconds!r}")
+    if not 0.0 < args.rtol < args.loosest_rtol < 1.0:
+        raise CommandError(f"need 0 < --rtol < --loosest-rtol < 1, got {args.rtol!r} and {args.loosest_rtol!r}")
     overrides: dict[str, Any] = {}
     if args.substeps is not None:
         overrides["integrator.substeps"] = args.substeps
@@ -140,9 +184,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     w0 = time.perf_counter()
     states = integ.simulate(x0, volts)
     wall = time.perf_counter() - w0
-    w0 = time.perf_counter()
-    integ.simulate(x0, volts[:nb])
-    wall_slice = time.perf_counter() - w0
+    # The slice is short: best of 3, so that its wall is not one scheduling hiccup.
+    wall_slice = math.inf
+    for _ in range(3):
+        w0 = time.perf_counter()
+        integ.simulate(x0, volts[:nb])
+        wall_slice = min(wall_slice, time.perf_counter() - w0)
 
     w0 = time.perf_counter()
     for k in range(n):
@@ -157,11 +204,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     wall_radau = time.perf_counter() - w0
 
     err = states[: nb + 1] - ref
-    radau_per_s = wall_radau / (nb * dt)
-    integ_per_s = wall / (n * dt)
+    max_pos_err = float(np.max(np.abs(err[:, 1])))
+    matched = matched_radau(params, x0, volts[:nb], dt, ref, max_pos_err, args.loosest_rtol, args.rtol)
+    if math.isnan(matched["wall_s"]):
+        matched["wall_s"] = wall_radau
     rtf = n * dt / wall
-    speedup = radau_per_s / integ_per_s
-    scaled = nb < n
+    speedup = matched["wall_s"] / wall_slice
     return {
         "duration_s": n * dt,
         "dt_s": dt,
@@ -169,27 +217,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "rtf": round(rtf, 2),
         "rtf_simulator": round(n * dt / wall_sim, 2),
         "speedup_vs_solve_ivp": round(speedup, 2),
-        "speedup_same_slice": round(wall_radau / wall_slice, 2),
-        "max_pos_err_m": float(np.max(np.abs(err[:, 1]))),
+        "speedup_vs_tight_radau": round(wall_radau / wall_slice, 2),
+        "max_pos_err_m": max_pos_err,
         "p_rms_err_bar": float(np.sqrt(np.mean(err[:, 2:] ** 2)) / 1e5),
         "p_max_err_bar": float(np.max(np.abs(err[:, 2:])) / 1e5),
         "max_vel_err_m_s": float(np.max(np.abs(err[:, 0]))),
         "errors_over_s": nb * dt,
-        "wall_s": {"integrator": round(wall, 4), "simulator": round(wall_sim, 4), "radau": round(wall_radau, 3)},
+        "wall_s": {
+            "integrator": round(wall, 4),
+            "integrator_slice": round(wall_slice, 4),
+            "simulator": round(wall_sim, 4),
+            "radau_tight": round(wall_radau, 3),
+            "radau_matched": round(matched["wall_s"], 3),
+        },
         "baseline": {
             "method": "scipy.integrate.solve_ivp Radau, restarted on every ZOH interval, analytic Jacobian",
-            "rtol": args.rtol,
-            "atol": list(ATOL),
+            "rtol": matched["rtol"],
+            "atol": matched["atol"],
+            "max_pos_err_m": matched["max_pos_err_m"],
             "seconds": nb * dt,
-            "scaled": scaled,
             "note": (
-                f"Radau timed on the first {nb * dt:g} s of the same input and scaled per simulated second to "
-                f"{n * dt:g} s; errors are over that slice"
-                if scaled
-                else "Radau run over the whole input"
+                f"Radau at the loosest tolerance of the ladder as accurate in position as the integrator "
+                f"(<= {max_pos_err:.3g} m against the tight reference), timed with the integrator on the same "
+                f"first {nb * dt:g} s of the input"
             ),
-            "estimated_full_wall_s": round(radau_per_s * n * dt, 2),
+            "ladder": matched["ladder"],
         },
+        "reference": {"rtol": args.rtol, "atol": list(ATOL), "seconds": nb * dt},
         "coverage": coverage(states, volts, params, dt),
         "coverage_baseline": coverage(states[: nb + 1], volts[:nb], params, dt),
         "targets": {"rtf": TARGET_RTF, "speedup_vs_solve_ivp": TARGET_SPEEDUP},
