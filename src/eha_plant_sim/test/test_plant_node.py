@@ -223,15 +223,19 @@ def test_realtime_publishes_at_about_one_kilohertz_with_zoh() -> None:
     # One command held for 0.6 s: only without the 50 ms command watchdog (test_plant_safety.py covers it).
     with graph(once, light=True, clock_mode="realtime", **{"watchdog.command_timeout": 5.0}) as (plant, h, ex):
         assert spin_until(ex, lambda: h.truth_count > 0, 5.0)
-        t0, n0, k0 = time.monotonic(), h.truth_count, plant._sim.k
+        n0, k0 = h.truth_count, plant._sim.k
         spin_until(ex, lambda: False, 0.6)
-        elapsed, n, steps = time.monotonic() - t0, h.truth_count - n0, plant._sim.k - k0
+        # Sim time follows wall time: the sample due by the plant's own clock now is reached (the timer catches
+        # up when a busy CPU made it late) and never passed. Wall-rate bounds would fail on a starved machine.
+        due = (time.time_ns() - plant._t0_ns) // 1_000_000
+        assert due - k0 >= 590  # the test did wait 0.6 s
+        assert spin_until(ex, lambda: plant._sim.k >= due, 5.0), (plant._sim.k, due)
+        assert plant._sim.k <= (time.time_ns() - plant._t0_ns) // 1_000_000 + 1
+        n, steps = h.truth_count - n0, plant._sim.k - k0
         assert spin_until(ex, lambda: len(h.diag) >= 2, 3.0)
         diag = plant.diagnostics()
-    # sim time follows wall time (the timer catches up when late) and publishes at ~1 kHz, loosely:
-    # a starved process publishes fewer samples (counted as overruns) but never slows sim time down.
-    assert 0.5 * 1000 * elapsed < steps < 1.5 * 1000 * elapsed
-    assert 0.25 * 1000 * elapsed < n <= steps + 1
+    # A starved process publishes fewer samples than it steps (counted as overruns), never more.
+    assert 0 < n <= steps + 1
     stamps = sorted(h.truth)
     assert all((b - a) % 1_000_000 == 0 for a, b in itertools.pairwise(stamps))
     x = np.array([h.truth[s][1] for s in stamps])

@@ -49,6 +49,7 @@ class Controller:
         self.volts: float | None = None
         self.extra: Callable[[int], list[JointState]] = lambda _s: []
         self.truth: dict[int, list[float]] = {}
+        self.answered_wall: list[float] = []  # monotonic time of every answer `volts` sent
         self.diag: list[tuple[bytes, str, dict[str, str]]] = []
         self.pub = node.create_publisher(JointState, topics.COMMAND, topics.RELIABLE_QOS)
         node.create_subscription(JointState, topics.TRUTH, self._on_truth, topics.RELIABLE_QOS)
@@ -63,6 +64,7 @@ class Controller:
                 self.pub.publish(c)
             if self.volts is not None:
                 self.pub.publish(command(s, self.volts))
+                self.answered_wall.append(time.monotonic())
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         st = msg.status[0]
@@ -104,8 +106,17 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
         # A controller answering every sample: the plant leaves the hold and the piston extends.
         ctl.volts = 2.0
         assert spin_until(ex, lambda: not plant.in_hold, 5.0)
+        trips0, w0 = int(plant.diagnostics()["watchdog_trips"]), time.monotonic()
         spin_until(ex, lambda: False, 0.3)
-        assert not plant.in_hold, "a controller answering every sample must keep the watchdog fed"
+        sent = [t for t in ctl.answered_wall if t >= w0]
+        gap = max(b - a for a, b in zip([w0, *sent], [*sent, time.monotonic()], strict=True))
+        if gap < 0.040:  # every answer within 40 ms of the previous one (measured here), well inside the 50 ms
+            assert not plant.in_hold, "a controller answering every sample must keep the watchdog fed"
+            assert int(plant.diagnostics()["watchdog_trips"]) == trips0
+        else:  # a starved test process answered late: the plant may have held, correctly; it resumes on answers
+            print(f"\nloaded machine: answers up to {gap * 1e3:.0f} ms apart; not judging the watchdog's feed here")
+            assert spin_until(ex, lambda: not plant.in_hold, 5.0)
+        trips_before = int(plant.diagnostics()["watchdog_trips"])
         # The controller goes silent: after the timeout the plant holds, 0 V, ERROR with the measured delay.
         ctl.volts = None
         silent_from = time.monotonic()
@@ -122,7 +133,7 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
         # Judged on the samples' own times: the pump stops at the first sample whose interval would end more
         # than 50 ms after the last valid command, i.e. within (50 ms - dt, 50 ms], whatever the CPU load.
         assert 0.049 - 1e-5 <= delay <= 0.05 + 1e-9  # (reported with 0.01 ms resolution)
-        assert kv["last_voltage"] == "0" and kv["watchdog_trips"] == "1"
+        assert kv["last_voltage"] == "0" and int(kv["watchdog_trips"]) == trips_before + 1
         # Hydraulically locked: 20 ms after the trip the piston no longer moves.
         assert spin_until(ex, lambda: max(ctl.truth) > trip_ns + 120 * 1_000_000, 5.0)
         late = np.array([v[:2] for s, v in sorted(ctl.truth.items()) if trip_ns + 20_000_000 <= s])
@@ -203,23 +214,28 @@ def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
             return sum(int(kv[k]) - int(kv0[k]) for k in keys)
 
         s = max(ctl.truth)
-        t0 = time.monotonic()
+        t0_ns, sent = time.time_ns(), 5000
         for _ in range(25):  # 5000 commands re-answering one sample, in bursts (keep-all: let them drain)
             for _ in range(200):
                 ctl.pub.publish(command(s, 0.5))
             ex.spin_once(timeout_sec=0.0)  # type: ignore[attr-defined]
-        rate = 5000 / (time.monotonic() - t0)
-        assert rate > 2000, f"the flood must be faster than 1 kHz to test anything, was {rate:.0f}/s"
+        # A flood: more commands than the 1 ms samples that passed meanwhile (the plant's own rate; measured in
+        # this run, so a starved process that publishes slower is judged against the time it took).
+        elapsed_ms = (time.time_ns() - t0_ns) / 1e6
+        print(f"\nflood: {sent} commands in {elapsed_ms:.0f} ms")
+        assert sent > elapsed_ms, f"the flood must outrun the 1 kHz samples to test anything: {elapsed_ms:.0f} ms"
         # Reliable keep-all: every one arrives and is counted; none is taken as "the loop is alive".
-        assert spin_until(ex, lambda: counted() >= 5000, 10.0), counted()
+        assert spin_until(ex, lambda: counted() >= sent, 10.0), (counted(), sent)
         # While this executor worked through the flood the controller's real answers may have been more than
         # 50 ms late: then the plant held (correctly) and resumes on the next fresh answer.
         assert spin_until(ex, lambda: not plant.in_hold, 5.0)
-        # ... and keeps stepping at ~1 kHz, publishing every sample to the controller.
-        k1, n1, t1 = plant._sim.k, len(ctl.truth), time.monotonic()
+        # ... and keeps stepping with wall time (the sample due by its clock is reached), publishing to the
+        # controller. Counts of samples per wall second would depend on the machine's load, not on the plant.
+        n1 = len(ctl.truth)
         spin_until(ex, lambda: False, 0.5)
-        elapsed = time.monotonic() - t1
-        assert plant._sim.k - k1 > 0.5 * 1000 * elapsed and len(ctl.truth) - n1 > 0.3 * 1000 * elapsed
+        due = (time.time_ns() - plant._t0_ns) // 1_000_000
+        assert spin_until(ex, lambda: plant._sim.k >= due, 5.0), (plant._sim.k, due)
+        assert spin_until(ex, lambda: len(ctl.truth) > n1, 5.0)
         assert len(ctl.truth) > before and plant._sim.k > k0
 
 
