@@ -20,14 +20,22 @@ TOPIC = "/eha/test/joint"
 LATCHED = "/eha/test/latched"
 
 
-def wait_for_data(mcap: Path, timeout: float = 30.0) -> None:
-    """Until a flush has put messages on disk (the reliable writer may match the recorder's reader late)."""
+def wait_for_messages(mcap: Path, tmp: Path, n: int, timeout: float = 60.0) -> int:
+    """Until the (unfinished) file on disk holds at least `n` messages, counted by recovering a copy of it;
+    returns the count. A count of messages written, not a wall time: a loaded machine just takes longer."""
     deadline = time.monotonic() + timeout
+    i = 0
     while time.monotonic() < deadline:
-        if mcap.exists() and mcap.stat().st_size > 2000:  # header alone is 43 bytes, schema + channel ~700
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"no data flushed to {mcap} within {timeout} s")
+        if mcap.exists() and mcap.stat().st_size > 2000:
+            snap = tmp / f"poll{i}"
+            snap.mkdir()
+            (snap / "poll.mcap").write_bytes(mcap.read_bytes())
+            count = recover(snap).messages
+            if count >= n:
+                return count
+            i += 1
+        time.sleep(0.1)
+    raise AssertionError(f"fewer than {n} messages flushed to {mcap} within {timeout} s")
 
 
 def read_bag(bag: Path) -> dict[str, list[object]]:
@@ -54,8 +62,7 @@ def test_signal_leaves_a_complete_bag_with_every_received_message(tmp_path: Path
     try:
         rec.wait_line(rf"recording {TOPIC} ", 30.0, "err")
         rec.wait_line(rf"recording {LATCHED} ", 10.0, "err")
-        wait_for_data(bag / "sig.mcap")
-        time.sleep(1.0)
+        wait_for_messages(bag / "sig.mcap", tmp_path, 250)
         assert rec.stop(sig) == 0, rec.text()
     finally:
         rec.kill()
@@ -71,7 +78,7 @@ def test_signal_leaves_a_complete_bag_with_every_received_message(tmp_path: Path
     assert len(msgs[LATCHED]) == 1 and msgs[LATCHED][0].data == "hello"  # type: ignore[attr-defined]
     assert len(msgs[TOPIC]) + 1 == received  # bag == what the recorder received
     ks = assert_contiguous(msgs[TOPIC])
-    assert len(ks) >= 250 and ks[-1] < sent  # ~1 s at 500 Hz; never more than was sent
+    assert len(ks) >= 250 and ks[-1] < sent  # at least what was on disk before the signal; never more than sent
     with (bag / "sig.mcap").open("rb") as f:
         assert sum(1 for _ in make_reader(f).iter_messages()) == received
 
@@ -83,8 +90,7 @@ def test_sigkill_then_recover(tmp_path: Path) -> None:
     rec = eha("record", "-o", str(bag), "--topics", TOPIC, "--flush-period", "0.2", env=env)
     try:
         rec.wait_line(rf"recording {TOPIC} ", 30.0, "err")
-        wait_for_data(bag / "killed.mcap")
-        time.sleep(0.5)
+        wait_for_messages(bag / "killed.mcap", tmp_path, 200)
         on_disk = (bag / "killed.mcap").read_bytes()  # the file only grows: all of this must come back
         rec.kill()  # SIGKILL: no handler runs
     finally:
@@ -101,7 +107,7 @@ def test_sigkill_then_recover(tmp_path: Path) -> None:
     msgs = read_bag(bag)[TOPIC]
     assert len(msgs) == n
     ks = assert_contiguous(msgs)
-    # Everything that was on disk before the kill survives, and at least 0.5 s of 500 Hz was flushed.
+    # Everything that was on disk before the kill survives (at least the 200 messages waited for).
     assert len(ks) >= n_snapshot >= 200
     assert (bag / "killed.mcap.damaged").exists()
 
