@@ -1,7 +1,9 @@
 """Test publisher run as a subprocess: JointState samples at a fixed rate, counting what it sends.
 
 position = [k] for the k-th message (k = 0, 1, ...), velocity and effort empty (empty sequences).
-Also publishes a latched std_msgs/String once. On SIGINT / SIGTERM it prints 'sent <N>' and exits.
+Also publishes a latched std_msgs/String once. Every 100 messages it prints 'tick <N> <monotonic ns>' (N sent
+so far; CLOCK_MONOTONIC is shared by the processes of this machine), so a test can measure the rate it really
+achieved. On SIGINT / SIGTERM it prints 'sent <N>' and exits.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ def main() -> int:
         msg.position = [float(sent)]
         pub.publish(msg)
         sent += 1
+        if sent % 100 == 0:
+            print(f"tick {sent} {time.monotonic_ns()}", flush=True)
         next_t += period
         time.sleep(max(0.0, next_t - time.monotonic()))
     print(f"sent {sent}", flush=True)

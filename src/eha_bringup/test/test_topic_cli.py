@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import signal
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -55,15 +56,28 @@ def test_topic_echo_once_prints_the_message(graph) -> None:  # type: ignore[no-u
     assert latched == ["data: hello", "---"]
 
 
+def sent_rate(pub: Proc, since_ns: int, until_ns: int) -> float:
+    """The talker's achieved send rate [Hz] between two of its ticks inside [since_ns, until_ns]."""
+    ticks = [(int(m[1]), int(m[2])) for line in list(pub.out) if (m := re.match(r"^tick (\d+) (\d+)$", line))]
+    inside = [(n, t) for n, t in ticks if since_ns <= t <= until_ns]
+    assert len(inside) >= 2, (since_ns, until_ns, ticks[-3:])
+    (n0, t0), (n1, t1) = inside[0], inside[-1]
+    return (n1 - n0) / ((t1 - t0) / 1e9)
+
+
 def test_topic_hz_reports_the_rate(graph) -> None:  # type: ignore[no-untyped-def]
-    env, _ = graph
+    env, pub = graph
+    start = time.monotonic_ns()
     out = "\n".join(run(env, "topic", "hz", TOPIC, "--duration", "2.5", "--timeout", "20").out)
+    # Judged against the rate the talker achieved meanwhile (measured here: a starved talker sends late and
+    # catches up), not against its nominal 200 Hz; 15 % covers the hz window's edges and receive jitter.
+    rate = sent_rate(pub, start, time.monotonic_ns())
     rates = [float(x) for x in re.findall(r"average rate: ([0-9.]+)", out)]
     assert rates, out
-    assert rates[-1] == pytest.approx(RATE, rel=0.15)  # loose: 2 shared cores, other tests running
+    assert rates[-1] == pytest.approx(rate, rel=0.15), (rates[-1], rate)
     m = re.findall(r"min: ([0-9.]+)s max: ([0-9.]+)s std dev: ([0-9.]+)s window: (\d+)", out)[-1]
     lo, hi, _std, window = float(m[0]), float(m[1]), float(m[2]), int(m[3])
-    assert lo <= 1.0 / RATE <= hi and window >= 0.5 * RATE
+    assert lo <= 1.0 / rate <= hi and window >= 0.5 * rate
 
 
 def test_topic_info_names_the_publisher_qos(graph) -> None:  # type: ignore[no-untyped-def]
