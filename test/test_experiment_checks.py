@@ -124,7 +124,8 @@ def test_evaluate_reads_tagged_run_names() -> None:
     assert res.passed is False
 
 
-# Short in-process runs: the fault moved to t = 10 s (8 s of tracking before it after the 2 s transient), 16 s simulated.
+# Short in-process runs: the fault moved to t = 10 s (8 s of tracking before it, after the 2 s transient),
+# 16 s simulated.
 SHORT = ["--no-ros", "--scenarios", "additive_sine", "--variant", "ftc_on", "--duration", "16"]
 EARLY_FAULT = ["-p", "plant_sim.faults.additive.start=10.0"]
 

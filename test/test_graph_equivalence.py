@@ -69,7 +69,9 @@ def spawned_envs(monkeypatch: pytest.MonkeyPatch) -> dict[str, dict[str, str]]:
 
 @pytest.mark.ros
 @pytest.mark.parametrize("composed", [False, True], ids=["4-processes", "composed"])
-def test_lockstep_graph_equals_inprocess(scenario, tmp_path: Path, composed: bool, private_domain, spawned_envs) -> None:  # type: ignore[no-untyped-def]
+def test_lockstep_graph_equals_inprocess(
+    scenario, tmp_path: Path, composed: bool, private_domain, spawned_envs
+) -> None:  # type: ignore[no-untyped-def]
     res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep", composed=composed)
     assert res.ok, res.logs
     # Every spawned node ran on this test's private domain, with discovery kept on this host.
@@ -92,4 +94,3 @@ def test_lockstep_graph_equals_inprocess(scenario, tmp_path: Path, composed: boo
     np.testing.assert_array_equal(graph.flag, ref.flag)
     # The fault really happened and was flagged within the run.
     assert ref.flag[ref.t >= 2.6].any() and not ref.flag[ref.t < 2.6].any()
-

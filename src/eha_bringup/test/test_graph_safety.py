@@ -136,7 +136,7 @@ def test_controller_killed_realtime_plant_stops_the_pump(tmp_path: Path) -> None
     # ... and that last command is the kill's: the hold comes at most the 50 ms timeout after the kill, plus
     # the command transport lag measured in this run (the recorder's receive time minus the stamp, which bounds
     # how late the plant can have received the last command and the start request): no fixed wall margin.
-    lag = max(0.0, max((t - stamp(m)) / 1e9 for t, m in commands))
+    lag = max([0.0, *((t - stamp(m)) / 1e9 for t, m in commands)])
     assert trip_t - death <= 0.05 + 2 * lag + 2e-3, (death, trip_t, lag)
     if death < trip_t:
         print(

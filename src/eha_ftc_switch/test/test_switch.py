@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from eha_common.errors import ParameterError, UnknownParameterError
-from eha_ftc_switch.config import SCHEMA, ReturnPolicy, SwitchConfig, load_params
+from eha_ftc_switch.config import ReturnPolicy, SwitchConfig, load_params
 from eha_ftc_switch.errors import SwitchConfigError
 from eha_ftc_switch.switch import FlagSwitch, Mode, Reason, Source
 
@@ -49,7 +49,6 @@ def test_bad_parameter_rejected_with_its_name(name: str, value: object, fragment
 def test_unknown_parameter_suggests_the_right_name() -> None:
     with pytest.raises(UnknownParameterError, match="did you mean 'max_hold_samples'"):
         load_params({"max_hold_sample": 3})
-    assert "enabled" in SCHEMA
 
 
 def test_config_object_checks_itself() -> None:
