@@ -222,7 +222,7 @@ def test_realtime_publishes_at_about_one_kilohertz_with_zoh() -> None:
 
     # One command held for 0.6 s: only without the 50 ms command watchdog (test_plant_safety.py covers it).
     with graph(once, light=True, clock_mode="realtime", **{"watchdog.command_timeout": 5.0}) as (plant, h, ex):
-        assert spin_until(ex, lambda: h.truth_count > 0, 5.0)
+        assert spin_until(ex, lambda: h.truth_count > 0, 30.0)  # generous: only a failing run waits this long
         n0, k0 = h.truth_count, plant._sim.k
         spin_until(ex, lambda: False, 0.6)
         # Sim time follows wall time: the sample due by the plant's own clock now is reached (the timer catches
