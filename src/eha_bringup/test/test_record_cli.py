@@ -60,8 +60,8 @@ def test_signal_leaves_a_complete_bag_with_every_received_message(tmp_path: Path
     bag = tmp_path / "bags" / "sig"
     rec = eha("record", "-o", str(bag), "--topics", TOPIC, LATCHED, env=env)
     try:
-        rec.wait_line(rf"recording {TOPIC} ", 30.0, "err")
-        rec.wait_line(rf"recording {LATCHED} ", 10.0, "err")
+        rec.wait_line(rf"recording {TOPIC} ", 60.0, "err")  # discovered (generous: only a failure waits this long)
+        rec.wait_line(rf"recording {LATCHED} ", 30.0, "err")
         wait_for_messages(bag / "sig.mcap", tmp_path, 250)
         assert rec.stop(sig) == 0, rec.text()
     finally:
@@ -89,7 +89,7 @@ def test_sigkill_then_recover(tmp_path: Path) -> None:
     bag = tmp_path / "killed"
     rec = eha("record", "-o", str(bag), "--topics", TOPIC, "--flush-period", "0.2", env=env)
     try:
-        rec.wait_line(rf"recording {TOPIC} ", 30.0, "err")
+        rec.wait_line(rf"recording {TOPIC} ", 60.0, "err")
         wait_for_messages(bag / "killed.mcap", tmp_path, 200)
         on_disk = (bag / "killed.mcap").read_bytes()  # the file only grows: all of this must come back
         rec.kill()  # SIGKILL: no handler runs

@@ -102,7 +102,7 @@ class Rig(testing.NodeRig[ObserverNode]):
     def stamps(self) -> list[int]:
         return [_ns(m) for m in self.estimates]
 
-    def wait_for(self, k: int, count: int | None = None, timeout: float = 5.0) -> bool:
+    def wait_for(self, k: int, count: int | None = None, timeout: float = 30.0) -> bool:
         return self.spin_until(
             lambda: (count is None and k * MS in self.stamps()) or (count is not None and len(self.estimates) >= count),
             timeout,

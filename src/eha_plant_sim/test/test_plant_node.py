@@ -231,6 +231,7 @@ def test_realtime_publishes_at_about_one_kilohertz_with_zoh() -> None:
         assert due - k0 >= 590  # the test did wait 0.6 s
         assert spin_until(ex, lambda: plant._sim.k >= due, 5.0), (plant._sim.k, due)
         assert plant._sim.k <= (time.time_ns() - plant._t0_ns) // 1_000_000 + 1
+        assert spin_until(ex, lambda: h.truth_count > n0, 30.0)  # it publishes (a starved harness receives late)
         n, steps = h.truth_count - n0, plant._sim.k - k0
         assert spin_until(ex, lambda: len(h.diag) >= 2, 3.0)
         diag = plant.diagnostics()

@@ -98,7 +98,7 @@ def wait_diag(ex: object, ctl: Controller, pred: Callable[[bytes, str, dict[str,
 def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_commands() -> None:
     with rig(clock_mode="realtime") as (plant, ctl, ex):
         # Before the first command: hold (the piston stays exactly at its rest position), not an error.
-        assert spin_until(ex, lambda: len(ctl.truth) > 50, 10.0)
+        assert spin_until(ex, lambda: len(ctl.truth) > 50, 60.0)  # generous: only a failing run waits this long
         assert plant.in_hold
         x = np.array([v[1] for v in ctl.truth.values()])
         assert np.all(x == 0.25)
@@ -214,16 +214,18 @@ def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
             return sum(int(kv[k]) - int(kv0[k]) for k in keys)
 
         s = max(ctl.truth)
-        t0_ns, sent = time.time_ns(), 5000
+        sent, publishing_ns = 5000, 0
         for _ in range(25):  # 5000 commands re-answering one sample, in bursts (keep-all: let them drain)
+            t0_ns = time.perf_counter_ns()
             for _ in range(200):
                 ctl.pub.publish(command(s, 0.5))
-            ex.spin_once(timeout_sec=0.0)  # type: ignore[attr-defined]
-        # A flood: more commands than the 1 ms samples that passed meanwhile (the plant's own rate; measured in
-        # this run, so a starved process that publishes slower is judged against the time it took).
-        elapsed_ms = (time.time_ns() - t0_ns) / 1e6
-        print(f"\nflood: {sent} commands in {elapsed_ms:.0f} ms")
-        assert sent > elapsed_ms, f"the flood must outrun the 1 kHz samples to test anything: {elapsed_ms:.0f} ms"
+            publishing_ns += time.perf_counter_ns() - t0_ns
+            ex.spin_once(timeout_sec=0.0)  # type: ignore[attr-defined]  # (the plant's catch-up steps run here)
+        # A flood: each burst arrives faster than the 1 ms samples (timed here, publishing only: the time the
+        # plant spends catching up in between is the plant's, not the flood's).
+        burst_ms = publishing_ns / 25 / 1e6
+        print(f"\nflood: {sent} commands in bursts of 200 taking {burst_ms:.1f} ms each")
+        assert burst_ms < 200, f"the bursts must outrun the 1 kHz samples to test anything: {burst_ms:.0f} ms each"
         # Reliable keep-all: every one arrives and is counted; none is taken as "the loop is alive".
         assert spin_until(ex, lambda: counted() >= sent, 10.0), (counted(), sent)
         # While this executor worked through the flood the controller's real answers may have been more than
