@@ -223,17 +223,20 @@ def test_realtime_publishes_at_about_one_kilohertz_with_zoh() -> None:
     # One command held for 0.6 s: only without the 50 ms command watchdog (test_plant_safety.py covers it).
     with graph(once, light=True, clock_mode="realtime", **{"watchdog.command_timeout": 5.0}) as (plant, h, ex):
         assert spin_until(ex, lambda: h.truth_count > 0, 30.0)  # generous: only a failing run waits this long
+        assert spin_until(ex, lambda: not plant.in_hold, 30.0)  # the answer arrived (late on a starved machine)
         n0, k0 = h.truth_count, plant._sim.k
         spin_until(ex, lambda: False, 0.6)
         # Sim time follows wall time: the sample due by the plant's own clock now is reached (the timer catches
         # up when a busy CPU made it late) and never passed. Wall-rate bounds would fail on a starved machine.
         due = (time.time_ns() - plant._t0_ns) // 1_000_000
         assert due - k0 >= 590  # the test did wait 0.6 s
-        assert spin_until(ex, lambda: plant._sim.k >= due, 5.0), (plant._sim.k, due)
+        assert spin_until(ex, lambda: plant._sim.k >= due, 30.0), (plant._sim.k, due)
         assert plant._sim.k <= (time.time_ns() - plant._t0_ns) // 1_000_000 + 1
         assert spin_until(ex, lambda: h.truth_count > n0, 30.0)  # it publishes (a starved harness receives late)
+        # ... up to the sample due now (the harness may receive late): 0.59 s or more of the held command.
+        assert spin_until(ex, lambda: max(h.truth) >= plant._t0_ns + (k0 + 590) * 1_000_000, 30.0)
         n, steps = h.truth_count - n0, plant._sim.k - k0
-        assert spin_until(ex, lambda: len(h.diag) >= 2, 3.0)
+        assert spin_until(ex, lambda: len(h.diag) >= 2, 30.0)
         diag = plant.diagnostics()
     # A starved process publishes fewer samples than it steps (counted as overruns), never more.
     assert 0 < n <= steps + 1

@@ -142,12 +142,15 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
         assert np.max(np.abs(late[:, 0])) < 5e-4 and np.ptp(late[:, 1]) < 1e-5
         # Neither invalid nor stale commands resume: NaN, and a valid answer to a sample before the trip (but
         # newer than the last one answered, which is ~50 ms before it: older ones are ignored by stamp anyway).
+        # (Answers the controller sent before it went silent may still be arriving late on a loaded machine:
+        # they count as stale too, hence the count from here on.)
+        stale0 = int(plant.diagnostics()["commands_stale_after_trip"])
         ctl.pub.publish(command(trip_ns - 10_000_000, 1.0))
         ctl.pub.publish(command(max(ctl.truth), math.nan))
         spin_until(ex, lambda: False, 0.1)
         assert plant.in_hold
         kv = plant.diagnostics()
-        assert kv["commands_stale_after_trip"] == "1"
+        assert int(kv["commands_stale_after_trip"]) >= stale0 + 1
         # The stale 1 V answer is not the voltage a resume would hold: the trip's 0 V stays.
         assert kv["last_voltage"] == "0" and kv["applied_voltage"] == "0"
         # A fresh valid command does.
@@ -241,7 +244,7 @@ def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
         n1 = len(ctl.truth)
         spin_until(ex, lambda: False, 0.5)
         due = (time.time_ns() - plant._t0_ns) // 1_000_000
-        assert spin_until(ex, lambda: plant._sim.k >= due, 5.0), (plant._sim.k, due)
+        assert spin_until(ex, lambda: plant._sim.k >= due, 30.0), (plant._sim.k, due)
         assert spin_until(ex, lambda: len(ctl.truth) > n1, 5.0)
         assert len(ctl.truth) > before and plant._sim.k > k0
 
