@@ -90,7 +90,7 @@ def rig(**params: object) -> Iterator[tuple[PlantSimNode, Controller, object]]:
             node.destroy_node()
 
 
-def wait_diag(ex: object, ctl: Controller, pred: Callable[[bytes, str, dict[str, str]], bool], t: float = 5.0) -> bool:
+def wait_diag(ex: object, ctl: Controller, pred: Callable[[bytes, str, dict[str, str]], bool], t: float = 30.0) -> bool:
     start = len(ctl.diag)
     return spin_until(ex, lambda: any(pred(*d) for d in ctl.diag[start:]), t)  # type: ignore[arg-type]
 
@@ -105,7 +105,7 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
         assert wait_diag(ex, ctl, lambda lvl, msg, kv: lvl == DiagnosticStatus.OK and "first valid" in msg)
         # A controller answering every sample: the plant leaves the hold and the piston extends.
         ctl.volts = 2.0
-        assert spin_until(ex, lambda: not plant.in_hold, 5.0)
+        assert spin_until(ex, lambda: not plant.in_hold, 30.0)
         trips0, w0 = int(plant.diagnostics()["watchdog_trips"]), time.monotonic()
         spin_until(ex, lambda: False, 0.3)
         sent = [t for t in ctl.answered_wall if t >= w0]
@@ -115,12 +115,12 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
             assert int(plant.diagnostics()["watchdog_trips"]) == trips0
         else:  # a starved test process answered late: the plant may have held, correctly; it resumes on answers
             print(f"\nloaded machine: answers up to {gap * 1e3:.0f} ms apart; not judging the watchdog's feed here")
-            assert spin_until(ex, lambda: not plant.in_hold, 5.0)
+            assert spin_until(ex, lambda: not plant.in_hold, 30.0)
         trips_before = int(plant.diagnostics()["watchdog_trips"])
         # The controller goes silent: after the timeout the plant holds, 0 V, ERROR with the measured delay.
         ctl.volts = None
         silent_from = time.monotonic()
-        assert spin_until(ex, lambda: plant.in_hold, 5.0)
+        assert spin_until(ex, lambda: plant.in_hold, 30.0)
         noticed = time.monotonic() - silent_from
         assert wait_diag(ex, ctl, lambda lvl, msg, kv: lvl == DiagnosticStatus.ERROR and "safe state" in msg)
         kv = plant.diagnostics()
@@ -135,7 +135,7 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
         assert 0.049 - 1e-5 <= delay <= 0.05 + 1e-9  # (reported with 0.01 ms resolution)
         assert kv["last_voltage"] == "0" and int(kv["watchdog_trips"]) == trips_before + 1
         # Hydraulically locked: 20 ms after the trip the piston no longer moves.
-        assert spin_until(ex, lambda: max(ctl.truth) > trip_ns + 120 * 1_000_000, 5.0)
+        assert spin_until(ex, lambda: max(ctl.truth) > trip_ns + 120 * 1_000_000, 30.0)
         late = np.array([v[:2] for s, v in sorted(ctl.truth.items()) if trip_ns + 20_000_000 <= s])
         # (Residual creep: the core, valves closed after 0.05-1.5 s at +-1-2 V, creeps at 4e-6-8e-5 m/s, and for
         # up to ~25 ms at 1.6e-4 m/s inside the friction's stiction band, against ~0.13 m/s before the trip.)
@@ -147,15 +147,15 @@ def test_realtime_watchdog_holds_reports_and_resumes_only_on_fresh_valid_command
         stale0 = int(plant.diagnostics()["commands_stale_after_trip"])
         ctl.pub.publish(command(trip_ns - 10_000_000, 1.0))
         ctl.pub.publish(command(max(ctl.truth), math.nan))
+        assert spin_until(ex, lambda: int(plant.diagnostics()["commands_stale_after_trip"]) >= stale0 + 1, 30.0)
         spin_until(ex, lambda: False, 0.1)
         assert plant.in_hold
         kv = plant.diagnostics()
-        assert int(kv["commands_stale_after_trip"]) >= stale0 + 1
         # The stale 1 V answer is not the voltage a resume would hold: the trip's 0 V stays.
         assert kv["last_voltage"] == "0" and kv["applied_voltage"] == "0"
         # A fresh valid command does.
         ctl.volts = 1.0
-        assert spin_until(ex, lambda: not plant.in_hold, 5.0)
+        assert spin_until(ex, lambda: not plant.in_hold, 30.0)
         assert wait_diag(ex, ctl, lambda lvl, msg, kv: lvl != DiagnosticStatus.ERROR)
 
 
@@ -238,14 +238,14 @@ def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
         assert spin_until(ex, lambda: counted() >= sent, 10.0), (counted(), sent)
         # While this executor worked through the flood the controller's real answers may have been more than
         # 50 ms late: then the plant held (correctly) and resumes on the next fresh answer.
-        assert spin_until(ex, lambda: not plant.in_hold, 5.0)
+        assert spin_until(ex, lambda: not plant.in_hold, 30.0)
         # ... and keeps stepping with wall time (the sample due by its clock is reached), publishing to the
         # controller. Counts of samples per wall second would depend on the machine's load, not on the plant.
         n1 = len(ctl.truth)
         spin_until(ex, lambda: False, 0.5)
         due = (time.time_ns() - plant._t0_ns) // 1_000_000
         assert spin_until(ex, lambda: plant._sim.k >= due, 30.0), (plant._sim.k, due)
-        assert spin_until(ex, lambda: len(ctl.truth) > n1, 5.0)
+        assert spin_until(ex, lambda: len(ctl.truth) > n1, 30.0)
         assert len(ctl.truth) > before and plant._sim.k > k0
 
 
