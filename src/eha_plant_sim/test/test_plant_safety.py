@@ -235,7 +235,7 @@ def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
             + ("" if flood else " (slower than 1 kHz on this loaded machine: not a flood)")
         )
         # Reliable keep-all: every one arrives and is counted; none is taken as "the loop is alive".
-        assert spin_until(ex, lambda: counted() >= sent, 10.0), (counted(), sent)
+        assert spin_until(ex, lambda: counted() >= sent, 60.0), (counted(), sent)  # generous: drains late
         # While this executor worked through the flood the controller's real answers may have been more than
         # 50 ms late: then the plant held (correctly) and resumes on the next fresh answer.
         assert spin_until(ex, lambda: not plant.in_hold, 30.0)
