@@ -20,9 +20,13 @@ observer:
       r_scale: 1.0                #          tuning multiplier of R (variances)
     fault:
       time_constant: 0.010        # s        d^s estimate time constant (0 = seed eq 29: raw residual)
-    calibration_time: 2.0         # s        start-up: sensor assumed healthy, position estimate calibrated
+    calibration_time: 2.0         # s        start-up: consistent position readings calibrate the position estimate
+    calibration_gate: 4.0         # std      start-up: a reading beyond this (+ the piston's physical travel) is not used
     initial:
       velocity_std: 0.05          # m/s      piston assumed at rest at start-up
+      position_source: prior      #          prior (known rest / home position) | sensor (first reading)
+      position: 0.25              # m        the plant's initial.position (rest position of the rig)
+      position_std: 0.0005        # m        homing repeatability (end stop / reference mark)
     validity:
       position_min: -0.25         # m        readings outside [min, max] are excluded and counted
       position_max: 0.75          # m

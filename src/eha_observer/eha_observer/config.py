@@ -96,6 +96,38 @@ SPECS: tuple[ParamSpec, ...] = (
         10.0,
     ),
     ParamSpec(
+        "initial.position_source",
+        "string",
+        "start-up position: 'prior' = initial.position (the known rest / home position; faults from the first"
+        " sample detectable), 'sensor' = the first reading (a fault present from the first sample is not)",
+        choices=("prior", "sensor"),
+    ),
+    ParamSpec(
+        "initial.position",
+        "double",
+        "known piston position at start-up (rest / home position of the rig), used when position_source = prior",
+        "m",
+        -100.0,
+        100.0,
+    ),
+    ParamSpec(
+        "initial.position_std",
+        "double",
+        "std of initial.position (homing repeatability)",
+        "m",
+        1e-6,
+        1.0,
+    ),
+    ParamSpec(
+        "calibration_gate",
+        "double",
+        "start-up calibration: a position reading further than this many standard deviations (plus the"
+        " piston's physical travel, docs/observer.md) from the no-fault prediction does not calibrate",
+        "1",
+        1.0,
+        100.0,
+    ),
+    ParamSpec(
         "validity.position_min", "double", "lowest plausible position reading; below: excluded", "m", -100.0, 100.0
     ),
     ParamSpec(
@@ -199,6 +231,9 @@ class ObserverConfig:
     fault_time_constant: float = 0.010
     calibration_time: float = 2.0
     initial_velocity_std: float = 0.05
+    initial_position: float | None = 0.25  # m; None = start from the first reading (position_source sensor)
+    initial_position_std: float = 0.0005  # m
+    calibration_gate: float = 4.0  # standard deviations
     position_range: tuple[float, float] = (-0.25, 0.75)
     pressure_range: tuple[float, float] = (-1e6, 1e7)
     max_covariance_trace: float = 100.0  # normalised trace bound (Ekbuio.normalized_trace)
@@ -222,6 +257,13 @@ class ObserverConfig:
                 f"parameter 'calibration_time' = {self.calibration_time!r} must be finite and >= 0"
             )
         _positive_finite("initial.velocity_std", self.initial_velocity_std)
+        if self.initial_position is not None and not math.isfinite(self.initial_position):
+            raise ObserverConfigError(f"parameter 'initial.position' = {self.initial_position!r} must be finite")
+        _positive_finite("initial.position_std", self.initial_position_std)
+        if not (math.isfinite(self.calibration_gate) and self.calibration_gate >= 1.0):
+            raise ObserverConfigError(
+                f"parameter 'calibration_gate' = {self.calibration_gate!r} must be finite and >= 1"
+            )
         _positive_finite("health.max_covariance_trace", self.max_covariance_trace)
         for name, (lo, hi) in (("position", self.position_range), ("pressure", self.pressure_range)):
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
@@ -277,6 +319,11 @@ class ObserverConfig:
             fault_time_constant=float(values["fault.time_constant"]),
             calibration_time=float(values["calibration_time"]),
             initial_velocity_std=float(values["initial.velocity_std"]),
+            initial_position=(
+                float(values["initial.position"]) if values["initial.position_source"] == "prior" else None
+            ),
+            initial_position_std=float(values["initial.position_std"]),
+            calibration_gate=float(values["calibration_gate"]),
             position_range=(float(values["validity.position_min"]), float(values["validity.position_max"])),
             pressure_range=(float(values["validity.pressure_min"]), float(values["validity.pressure_max"])),
             max_covariance_trace=float(values.get("health.max_covariance_trace", 100.0)),

@@ -10,9 +10,13 @@ departure from the printed equations in docs/observer.md. One call per sample k:
 The first call initialises from y_0 (piston at rest, d^s = 0) and makes no prediction. A sample value that
 is not finite or lies outside the configured plausible range is excluded from the update and counted
 (`exclusions`); a missing sample (valid False) is simply not used; no valid row = a predict-only step.
-For the first `calibration_time` seconds the position sensor is assumed healthy (d^s pinned to 0) and
-calibrates the position estimate; afterwards the plant state is decoupled from the position sensor and
-the position residual feeds the d^s estimate only (the UIO property).
+Start-up (docs/observer.md "Start-up"): the position starts from the known rest position
+(`initial.position`, or the first reading with `initial.position_source: sensor`) and the d^s channel and
+detector run from the first sample. For the first `calibration_time` seconds a position reading that is
+consistent with a healthy sensor (within `calibration_gate` standard deviations plus the piston's physical
+travel, bounded by the plant's top speed) also calibrates the position estimate; afterwards the plant state
+is decoupled from the position sensor and the position residual feeds the d^s estimate only (the UIO
+property).
 
 Health (docs/safety.md): after every update the covariance must be finite and its normalised trace
 tr(N^-1 P N^-1), N = diag(1 m/s, stroke, P_relief, P_relief, P_relief, stroke), at most
@@ -22,6 +26,7 @@ caller resets: eha_observer.supervisor re-initialises from the same sample's mea
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -36,6 +41,7 @@ from eha_observer.uio import DS, NX_AUG, NY, PH, PR, XP, Y_POS, Decoupling, seed
 from eha_observer.uio import P1 as P1_IDX
 from eha_observer.uio import V as V_IDX
 from eha_plant_sim.config import PlantParams
+from eha_plant_sim.envelope import steady_state
 from eha_plant_sim.integrator import mode_for
 
 FloatArray = npt.NDArray[np.float64]
@@ -52,7 +58,7 @@ class Estimate(NamedTuple):
     nis : normalised innovation squared over the used rows (chi-square with `dof` degrees of freedom if the
           filter is consistent); NaN when no row was used or at initialisation
     used : rows of y_k that entered the update [4]
-    calibrating : the start-up calibration (d^s pinned at 0) was active at this sample
+    calibrating : the start-up calibration was active at this sample (docs/observer.md "Start-up")
     """
 
     k: int
@@ -140,6 +146,17 @@ def _as_measurement(y: npt.ArrayLike, valid: npt.ArrayLike | None) -> tuple[Floa
     return arr, v
 
 
+@functools.lru_cache(maxsize=16)
+def max_speed(params: PlantParams) -> float:
+    """The plant's top piston speed |v| (m/s): steady motion at +- command_limit (eha_plant_sim.envelope).
+
+    The relief valve caps the pump pressure, so no command moves the piston faster than this for longer than
+    a pressure transient; it bounds the travel the start-up calibration allows between readings.
+    """
+    lim = params.command_limit
+    return max(abs(steady_state(params, lim).velocity), abs(steady_state(params, -lim).velocity))
+
+
 class Ekbuio:
     """The EKBUIO of the seed (module docstring). Not thread-safe; one instance per measurement stream.
 
@@ -164,6 +181,7 @@ class Ekbuio:
         self._X = np.zeros(NX_AUG)
         self._Ps = np.zeros((NX_AUG, NX_AUG))
         self._k = -1
+        self._from_sensor = False  # the next initialisation starts from the reading even with a known prior
 
     # ---- configuration ------------------------------------------------------------------------------
     @property
@@ -179,6 +197,19 @@ class Ekbuio:
         self._cal_steps = config.calibration_steps
         self._limits = np.array([*config.position_range, *config.pressure_range], dtype=np.float64)
         self._max_trace = config.max_covariance_trace
+        self._set_calibration_bounds(config)
+
+    def _set_calibration_bounds(self, config: ObserverConfig) -> None:
+        """Start-up consistency bounds (kernels.calibration_admits), in the kernels' scaled units (mm).
+
+        jump = v_max dt: the piston's travel in one sample; drift = v_max max(tau_d, dt): its travel within the
+        memory of the d^s channel. v_max is the plant's top speed (`max_speed`), not a tuned number.
+        """
+        v_max = max_speed(self.params)
+        scale = kernels.OUTPUT_SCALE[Y_POS]
+        self._cal_gate = float(config.calibration_gate)
+        self._cal_jump = v_max * config.sample_period / scale
+        self._cal_drift = v_max * max(config.fault_time_constant, config.sample_period) / scale
 
     # ---- state --------------------------------------------------------------------------------------
     @property
@@ -206,9 +237,20 @@ class Ekbuio:
     def calibrating_at(self, k: int) -> bool:
         return k < self._cal_steps
 
-    def reset(self) -> None:
-        """Forget the state: the next step initialises again (exclusion counts are kept)."""
+    @property
+    def calibration_bounds(self) -> tuple[float, float, float]:
+        """(gate in standard deviations, jump allowance m, drift allowance m) of the start-up calibration."""
+        scale = float(kernels.OUTPUT_SCALE[Y_POS])
+        return self._cal_gate, self._cal_jump * scale, self._cal_drift * scale
+
+    def reset(self, from_sensor: bool = False) -> None:
+        """Forget the state: the next step initialises again (exclusion counts are kept).
+
+        from_sensor : start the position from the next reading even when a start-up position is configured
+        (a re-initialisation in mid-run: the piston is no longer at its rest position).
+        """
         self._k = -1
+        self._from_sensor = from_sensor
 
     def _count(self, reason: npt.NDArray[np.int64]) -> None:
         """Add the exclusion reasons of one or many samples (kernels.screen codes) to the counts."""
@@ -226,22 +268,31 @@ class Ekbuio:
         return used
 
     def initialize(self, y: npt.ArrayLike, valid: npt.ArrayLike | None = None, k: int = 0) -> Estimate:
-        """Start from sample k: x_p from the position reading, pressures from theirs, v = 0, d^s = 0.
+        """Start from sample k: v = 0, d^s = 0, pressures from their readings, x_p from the known start position.
 
-        P_0 = diag(velocity_std^2, R_x, R_P1, R_Ph, R_Pr, 0). Raises ObserverError if the position reading is
-        unusable (a pressure that is unusable starts at 0 Pa with a 50 bar std; the stiff pressure dynamics
-        settle it within a sample period).
+        With a start-up position (`initial.position`, std `initial.position_std`) sample k is then an ordinary
+        update (the fault channel sees its reading, so a sensor faulty from the first sample is detectable);
+        without one (`initial.position_source: sensor`, or after `reset(from_sensor=True)`) x_p is the reading
+        itself (P_xx = R_x) and sample k makes no update: a fault present in it cannot be told from the
+        position. P_0 = diag(velocity_std^2, P_xx, R_P1, R_Ph, R_Pr, 0). Raises ObserverError when x_p must
+        come from an unusable position reading (an unusable pressure starts at 0 Pa with a 50 bar std; the
+        stiff pressure dynamics settle it within a sample period).
         """
         arr, v = _as_measurement(y, valid)
         used = self.screen(arr, v)
-        if not used[Y_POS]:
-            raise ObserverError(f"cannot initialise at sample {k}: the position reading {arr[Y_POS]!r} is unusable")
         cfg = self._config
+        prior = cfg.initial_position is not None and not self._from_sensor
+        if not prior and not used[Y_POS]:
+            raise ObserverError(f"cannot initialise at sample {k}: the position reading {arr[Y_POS]!r} is unusable")
         X = np.zeros(NX_AUG)
         var = np.zeros(NX_AUG)
-        X[XP] = arr[Y_POS]
+        if cfg.initial_position is not None and prior:
+            X[XP] = cfg.initial_position
+            var[XP] = cfg.initial_position_std**2
+        else:
+            X[XP] = arr[Y_POS]
+            var[XP] = cfg.measurement_noise[Y_POS]
         var[V_IDX] = cfg.initial_velocity_std**2
-        var[XP] = cfg.measurement_noise[Y_POS]
         for i, s in ((1, P1_IDX), (2, PH), (3, PR)):
             if used[i]:
                 X[s] = arr[i]
@@ -252,8 +303,37 @@ class Ekbuio:
         self._X = X
         self._Ps = np.diag(var / kernels.STATE_SCALE**2)
         self._k = k
+        self._from_sensor = False
+        cal = k < self._cal_steps
         nan4 = np.full(NY, np.nan)
-        return Estimate(k, X.copy(), self.covariance, nan4, np.full((NY, NY), np.nan), math.nan, 0, used, True)
+        if not prior or not used[Y_POS]:
+            return Estimate(k, X.copy(), self.covariance, nan4, np.full((NY, NY), np.nan), math.nan, 0, used, cal)
+        # The pressures were just set from their own readings: only the position row carries news.
+        pos_only = np.zeros(NY, dtype=np.bool_)
+        pos_only[Y_POS] = True
+        return self._update_only(k, arr, pos_only, used, cal)
+
+    def _update_only(self, k: int, y: FloatArray, rows: BoolArray, used: BoolArray, cal: bool) -> Estimate:
+        """The measurement update of sample k without a prediction (the first sample, from the prior)."""
+        Xu, Pu, nu, S, nis, dof, st = kernels.update(
+            self._X,
+            self._Ps,
+            y,
+            rows,
+            self._rs,
+            self._C,
+            self._ebar_col,
+            self.decoupling.fault_row,
+            self._g,
+            cal,
+            self._cal_gate,
+            self._cal_jump,
+            self._cal_drift,
+        )
+        if st != kernels.STATUS_OK:
+            raise ObserverError(f"innovation covariance not positive definite at sample {k} (initialisation)")
+        self._X, self._Ps = Xu, Pu
+        return Estimate(k, Xu.copy(), self.covariance, nu, S, float(nis), int(dof), used, cal)
 
     def step(
         self, y: npt.ArrayLike, valid: npt.ArrayLike | None = None, voltage: float = 0.0, mode: int | None = None
@@ -291,6 +371,9 @@ class Ekbuio:
             self.decoupling.fault_row,
             self._g,
             self._limits,
+            self._cal_gate,
+            self._cal_jump,
+            self._cal_drift,
         )
         if dof < NY or st != kernels.STATUS_OK:
             self._count(reason)
@@ -365,6 +448,9 @@ class Ekbuio:
             self.decoupling.fault_row,
             self._g,
             self._limits,
+            self._cal_gate,
+            self._cal_jump,
+            self._cal_drift,
         )
         bad = np.flatnonzero(sto != kernels.STATUS_OK)
         self._count(reason[: bad[0] + 1] if bad.size else reason)
@@ -385,9 +471,9 @@ class Ekbuio:
                 innovation=np.vstack([e.innovation[None], nuo]),
                 innovation_covariance=np.concatenate([e.innovation_covariance[None], So]),
                 nis=np.concatenate([[e.nis], niso]),
-                dof=np.concatenate([[0], dofo]),
+                dof=np.concatenate([[e.dof], dofo]),
                 used=np.vstack([e.used[None], used]),
-                calibrating=np.concatenate([[True], cal]),
+                calibrating=np.concatenate([[e.calibrating], cal]),
             )
         return RunResult(ks, Xo, Po, nuo, So, niso, dofo, used, cal)
 

@@ -27,7 +27,9 @@ Update (eqs 37-38, sequential because R_k is diagonal):
   2. the fault row (position) through the UIO channel: X <- Gbar_g X + g Ebar y, i.e. gain K = g Ebar[:, i]
      (only d^s moves; the plant state is decoupled from the faulty sensor), Joseph form
      P <- Gbar_g P Gbar_g^T + g^2 Ebar R Ebar^T, with Gbar_g = I - g Ebar C_k. g = 1 is the seed's eq 29.
-     During the start-up calibration the row is an ordinary EKF update with d^s pinned at 0 instead.
+     During the start-up calibration the same channel runs (the detector is armed from the first sample)
+     and, when the reading is consistent with a healthy sensor and the plant's speed limit, an EKF row of
+     the no-fault hypothesis calibrates x_p as well (`calibration_row`).
 The innovation, its covariance and the NIS are those of the joint prior (all valid rows, before 1-2).
 """
 
@@ -86,11 +88,14 @@ def predict(
     substeps: int,
     p: FloatArray,
     qs: FloatArray,
-    calibrating: bool,
+    pin_fault: bool,
 ) -> tuple[FloatArray, FloatArray, int]:
     """X_{k|k-1}, P_{k|k-1} (scaled) from X_{k-1|k-1} (6,), P (6, 6) scaled, input held over dt (eq 36).
 
-    qs : Q_c^a diagonal in scaled units (6,). Returns (X, Ps, status); status != 0 leaves the inputs unchanged.
+    qs : Q_c^a diagonal in scaled units (6,); mode : valve mode of the interval (+1, -1, or 0 = hold: every
+    valve closed, what the plant applies in its safe state); pin_fault : d^s known to be 0 (its row and
+    column of P zeroed; the observer's own step no longer uses it, the start-up calibration runs the fault
+    channel from the first sample). Returns (X, Ps, status); status != 0 leaves the inputs unchanged.
     """
     h = dt / substeps
     hg = h * GAMMA
@@ -159,7 +164,7 @@ def predict(
     Xn = np.empty(NXA)
     Xn[:NXP] = x
     Xn[NXP] = X[NXP]
-    if calibrating:  # d^s is known to be 0 while the sensor is assumed healthy
+    if pin_fault:  # d^s known to be 0
         Xn[NXP] = 0.0
         for i in range(NXA):
             P[i, NXP] = 0.0
@@ -236,6 +241,99 @@ def joseph_update(P: FloatArray, K: FloatArray, C: FloatArray, Rd: FloatArray) -
 
 
 @njit
+def calibration_admits(r: float, s0: float, d: float, g: float, gate: float, jump: float, drift: float) -> bool:
+    """Is a position reading consistent with a healthy sensor during the start-up calibration?
+
+    r = y - x^_p (the residual under the no-fault hypothesis d^s = 0), s0 = its variance P_xx + R, d = the
+    prior fault estimate d^s_{k-1} (all scaled, mm / mm^2). Both tests are "noise bound + the most the piston
+    can physically do" (docs/observer.md "Start-up"):
+
+        jump:  |r| <= gate sqrt(s0) + jump          jump = v_max dt, the piston's travel in one sample
+        drift: |d| <= gate sqrt(g / (2 - g) s0) + drift   g/(2-g) s0 = variance of the filtered residual
+                                                          under H0; drift = v_max tau_d, the travel
+                                                          within the fault channel's memory
+    """
+    if not abs(r) <= gate * math.sqrt(s0) + jump:
+        return False
+    return abs(d) <= gate * math.sqrt(g / (2.0 - g) * s0) + drift
+
+
+@njit
+def calibration_row(
+    Xs: FloatArray,
+    P: FloatArray,
+    y: float,
+    r_var: float,
+    c: FloatArray,
+    ebar_col: FloatArray,
+    f: int,
+    g: float,
+    gate: float,
+    jump: float,
+    drift: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Position row during the start-up calibration (scaled units; Xs (6,), P (6, 6), y and r_var scalars).
+
+    Two gains on the same reading, c = C_k[f] = e_x + e_d:
+      fault channel (always, armed from the first sample): d^s += g (y - x^_p - d^s), K_d = g Ebar[:, f];
+      calibration (only when `calibration_admits`): the EKF row of the no-fault hypothesis,
+        c0 = c without its d^s entry, r = y - c0 X, S0 = c0 P c0^T + R, K_x = P c0^T / S0 on the plant rows.
+    X <- X + K_x r + K_d (y - c X); for any two gains the exact covariance is
+        P <- A P A^T + R (K_x + K_d)(K_x + K_d)^T,   A = I - K_x c0^T - K_d c^T.
+    """
+    kd = np.zeros(NXA)
+    c0 = np.empty(NXA)
+    for j in range(NXA):
+        kd[j] = g * ebar_col[j] * OUTPUT_SCALE[f] / STATE_SCALE[j]
+        c0[j] = c[j] if ebar_col[j] == 0.0 else 0.0
+    r = y
+    cx = 0.0
+    for j in range(NXA):
+        r -= c0[j] * Xs[j]
+        cx += c[j] * Xs[j]
+    nu = y - cx
+    d = (y - nu) - (y - r)  # c X - c0 X: the prior fault estimate seen by this row
+    s0 = r_var
+    pc0 = np.empty(NXA)
+    for i in range(NXA):
+        s = 0.0
+        for j in range(NXA):
+            s += P[i, j] * c0[j]
+        pc0[i] = s
+    for j in range(NXA):
+        s0 += c0[j] * pc0[j]
+    kx = np.zeros(NXA)
+    if calibration_admits(r, s0, d, g, gate, jump, drift):
+        for j in range(NXA):
+            if ebar_col[j] == 0.0:
+                kx[j] = pc0[j] / s0
+    Xn = Xs.copy()
+    for j in range(NXA):
+        Xn[j] += kx[j] * r + kd[j] * nu
+    A = np.eye(NXA)
+    for i in range(NXA):
+        for j in range(NXA):
+            A[i, j] -= kx[i] * c0[j] + kd[i] * c[j]
+    B = np.empty((NXA, NXA))
+    for i in range(NXA):
+        for j in range(NXA):
+            s = 0.0
+            for t in range(NXA):
+                s += A[i, t] * P[t, j]
+            B[i, j] = s
+    Pn = np.empty((NXA, NXA))
+    for i in range(NXA):
+        for j in range(i, NXA):
+            s = 0.0
+            for t in range(NXA):
+                s += B[i, t] * A[j, t]
+            s += r_var * (kx[i] + kd[i]) * (kx[j] + kd[j])
+            Pn[i, j] = s
+            Pn[j, i] = s
+    return Xn, Pn
+
+
+@njit
 def update(
     X: FloatArray,
     Ps: FloatArray,
@@ -247,11 +345,16 @@ def update(
     fault_row: int,
     g: float,
     calibrating: bool,
+    cal_gate: float = 4.0,
+    cal_jump: float = 0.0,
+    cal_drift: float = 0.0,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float, int, int]:
     """Measurement update at t_k (eqs 37-38 with the UIO fault channel; module docstring).
 
     X (6,) SI prior, Ps (6, 6) scaled prior, y (4,) SI, valid (4,) bool, rs (4,) R_k scaled,
     C (4, 6) = C_k, ebar_col (6,) = column `fault_row` of Ebar (SI), g = UIO gain in (0, 1].
+    calibrating : the start-up calibration is on (`calibration_row`, with its gate in standard deviations
+    and its physical allowances in scaled units, mm: `cal_jump` per sample, `cal_drift` on d^s).
     Returns (X, Ps, nu, S, nis, dof, status): nu (4,) SI prior innovation (NaN where invalid), S (4, 4) SI
     prior innovation covariance (all rows), NIS = nu^T S^-1 nu over the `dof` valid rows.
     """
@@ -347,27 +450,18 @@ def update(
             Xs[j] += s
         P = joseph_update(P, K, Cm, Rm)
 
-    # 2. Fault row: UIO channel (or plain EKF row with d^s pinned during calibration).
+    # 2. Fault row: UIO channel; during the start-up calibration also the gated position calibration.
     f = fault_row
-    if valid[f]:
+    if valid[f] and calibrating:
+        Xs, P = calibration_row(Xs, P, ys[f], rs[f], C[f], ebar_col, f, g, cal_gate, cal_jump, cal_drift)
+    elif valid[f]:
         s = 0.0
         for j in range(NXA):
             s += C[f, j] * Xs[j]
         nu_f = ys[f] - s
         Kf = np.empty((NXA, 1))
-        if calibrating:
-            sf = rs[f]
-            for t in range(NXA):
-                for j in range(NXA):
-                    sf += C[f, t] * P[t, j] * C[f, j]
-            for j in range(NXA):
-                s = 0.0
-                for t in range(NXA):
-                    s += P[j, t] * C[f, t]
-                Kf[j, 0] = s / sf
-        else:
-            for j in range(NXA):
-                Kf[j, 0] = g * ebar_col[j] * OUTPUT_SCALE[f] / STATE_SCALE[j]
+        for j in range(NXA):
+            Kf[j, 0] = g * ebar_col[j] * OUTPUT_SCALE[f] / STATE_SCALE[j]
         for j in range(NXA):
             Xs[j] += Kf[j, 0] * nu_f
         Cf = np.empty((1, NXA))
@@ -444,18 +538,24 @@ def step(
     fault_row: int,
     g: float,
     limits: FloatArray,
+    cal_gate: float = 4.0,
+    cal_jump: float = 0.0,
+    cal_drift: float = 0.0,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float, int, np.ndarray, np.ndarray, int]:
-    """One observer step: screen y_k, predict over [t_{k-1}, t_k] with the held input, update.
+    """One observer step: screen y_k, predict over [t_{k-1}, t_k] with the held input (valve `mode`, 0 = hold),
+    update (the calibration bounds as in `update`).
 
     Returns (X, Ps, P (SI), nu, S, nis, dof, used, reason, status); on a failure (status != 0) X and Ps
     are the inputs unchanged.
     """
     used, reason = screen(y, valid, limits)
-    Xp, Pp, st = predict(X, Ps, voltage, mode, dt, substeps, p, qs, calibrating)
+    Xp, Pp, st = predict(X, Ps, voltage, mode, dt, substeps, p, qs, False)
     nan4 = np.full(NYM, np.nan)
     if st != STATUS_OK:
         return X, Ps, unscale_covariance(Ps), nan4, np.full((NYM, NYM), np.nan), math.nan, 0, used, reason, st
-    Xu, Pu, nu, S, nis, dof, st = update(Xp, Pp, y, used, rs, C, ebar_col, fault_row, g, calibrating)
+    Xu, Pu, nu, S, nis, dof, st = update(
+        Xp, Pp, y, used, rs, C, ebar_col, fault_row, g, calibrating, cal_gate, cal_jump, cal_drift
+    )
     if st != STATUS_OK:
         return X, Ps, unscale_covariance(Ps), nu, S, nis, dof, used, reason, st
     return Xu, Pu, unscale_covariance(Pu), nu, S, nis, dof, used, reason, STATUS_OK
@@ -481,6 +581,9 @@ def run(
     fault_row: int,
     g: float,
     limits: FloatArray,
+    cal_gate: float = 4.0,
+    cal_jump: float = 0.0,
+    cal_drift: float = 0.0,
 ) -> tuple[
     FloatArray,
     FloatArray,
@@ -532,6 +635,9 @@ def run(
             fault_row,
             g,
             limits,
+            cal_gate,
+            cal_jump,
+            cal_drift,
         )
         usedo[i] = used
         reasono[i] = reason

@@ -26,7 +26,7 @@ _NX = NX_AUG - 1
 
 
 def predict(
-    X: FloatArray, P: FloatArray, voltage: float, mode: int, cfg: ObserverConfig, p: FloatArray, calibrating: bool
+    X: FloatArray, P: FloatArray, voltage: float, mode: int, cfg: ObserverConfig, p: FloatArray, pin_fault: bool
 ) -> tuple[FloatArray, FloatArray]:
     """X_{k|k-1}, P_{k|k-1} (SI) from X (6,), P (6, 6) SI (seed eq 36; kernels.predict)."""
     h = cfg.sample_period / cfg.substeps
@@ -52,7 +52,7 @@ def predict(
         Ps = Phi @ Ps @ Phi.T + Qn
         x, J1 = xn, J2
     Xn = np.append(x, X[_NX])
-    if calibrating:
+    if pin_fault:
         Xn[_NX] = 0.0
         Ps[_NX, :] = 0.0
         Ps[:, _NX] = 0.0
@@ -68,8 +68,13 @@ def update(
     cfg: ObserverConfig,
     dec: Decoupling,
     calibrating: bool,
+    cal_bounds: tuple[float, float, float] = (4.0, 0.0, 0.0),
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]:
-    """Update at t_k (eqs 37-38, UIO fault channel). Returns (X, P, nu, S, nis), SI."""
+    """Update at t_k (eqs 37-38, UIO fault channel). Returns (X, P, nu, S, nis), SI.
+
+    cal_bounds : (gate, jump, drift) of the start-up calibration, the allowances in scaled units (mm), as
+    kernels.update.
+    """
     C = dec.C_k
     R = np.diag(cfg.r_array())
     f = dec.fault_row
@@ -100,13 +105,21 @@ def update(
     if used[f]:
         c = Cs[f]
         nu_f = ys[f] - c @ Xs
+        Kd = cfg.fault_gain * (Ds @ dec.E_bar @ np.diag(OUTPUT_SCALE))[:, f]
+        Kx = np.zeros(NX_AUG)
+        c0 = np.where(Kd == 0.0, c, 0.0)  # the row under the no-fault hypothesis (d^s = 0)
         if calibrating:
-            K1 = Ps @ c / (c @ Ps @ c + Rs[f, f])
-        else:
-            K1 = cfg.fault_gain * (Ds @ dec.E_bar @ np.diag(OUTPUT_SCALE))[:, f]
-        Xs = Xs + K1 * nu_f
-        A = np.eye(NX_AUG) - np.outer(K1, c)
-        Ps = A @ Ps @ A.T + Rs[f, f] * np.outer(K1, K1)
+            r = ys[f] - c0 @ Xs
+            s0 = c0 @ Ps @ c0 + Rs[f, f]
+            gate, jump, drift = cal_bounds
+            g = cfg.fault_gain
+            d = (c - c0) @ Xs
+            if abs(r) <= gate * math.sqrt(s0) + jump and abs(d) <= gate * math.sqrt(g / (2.0 - g) * s0) + drift:
+                Kx = np.where(Kd == 0.0, Ps @ c0 / s0, 0.0)
+            Xs = Xs + Kx * r
+        Xs = Xs + Kd * nu_f
+        A = np.eye(NX_AUG) - np.outer(Kx, c0) - np.outer(Kd, c)
+        Ps = A @ Ps @ A.T + Rs[f, f] * np.outer(Kx + Kd, Kx + Kd)
     Ps = 0.5 * (Ps + Ps.T)
     nu_si = np.where(used, nu * OUTPUT_SCALE, np.nan)
     S_si = np.diag(OUTPUT_SCALE) @ S @ np.diag(OUTPUT_SCALE)
@@ -123,6 +136,11 @@ class ReferenceEkbuio:
         self.X = np.zeros(NX_AUG)
         self.P = np.zeros((NX_AUG, NX_AUG))
         self.k = -1
+        from eha_observer.ekbuio import max_speed  # the same start-up bounds as Ekbuio (in the scaled mm)
+
+        v_max = max_speed(params)
+        tau = max(config.fault_time_constant, config.sample_period)
+        self.cal_bounds = (config.calibration_gate, v_max * config.sample_period / 1e-3, v_max * tau / 1e-3)
 
     def initialize(self, X0: FloatArray, P0: FloatArray, k: int = 0) -> None:
         self.X = np.array(X0, dtype=np.float64)
@@ -134,7 +152,9 @@ class ReferenceEkbuio:
         k = self.k + 1
         cal = k < self.config.calibration_steps
         mode = 1 if voltage >= 0.0 else -1
-        Xp, Pp = predict(self.X, self.P, voltage, mode, self.config, self._p, cal)
-        X, P, _, _, nis = update(Xp, Pp, np.asarray(y, dtype=np.float64), np.asarray(used), self.config, self.dec, cal)
+        Xp, Pp = predict(self.X, self.P, voltage, mode, self.config, self._p, False)
+        X, P, _, _, nis = update(
+            Xp, Pp, np.asarray(y, dtype=np.float64), np.asarray(used), self.config, self.dec, cal, self.cal_bounds
+        )
         self.X, self.P, self.k = X, P, k
         return X, P, nis

@@ -74,7 +74,7 @@ class SupervisedObserver:
             failure = str(exc)
             self.failures += 1
             self.last_failure = failure
-            self.observer.reset()
+            self.observer.reset(from_sensor=True)  # mid-run: the piston is not at its start-up position
             self.detector.reset()
             self.recovering = True
             try:

@@ -144,20 +144,76 @@ def test_state_estimate_is_decoupled_from_the_position_sensor(cases: Callable[[s
     assert np.all(est.state[c.onset + 10 : n, 5] != c.est.state[c.onset + 10 : n, 5])
 
 
-def test_calibration_averages_the_position_of_a_piston_at_rest() -> None:
-    # At rest the position is a constant measured in white noise: with P0 = R and d^s pinned at 0 the
-    # estimate after n samples is the sample mean and P_xx = R / n (recursive least squares), up to the
-    # tiny Q_c[x] and the weak position information in the pressures.
+@pytest.mark.parametrize("source", ["prior", "sensor"])
+def test_calibration_averages_the_position_of_a_piston_at_rest(source: str) -> None:
+    # At rest the position is a constant measured in white noise. With the known start position x0 +- s0
+    # (prior) the estimate after n readings is the precision-weighted mean (x0/s0^2 + sum y/R) / (1/s0^2 + n/R)
+    # and P_xx = 1 / (1/s0^2 + n/R); from the first reading (sensor) it is the sample mean, P_xx = R / n
+    # (recursive least squares), up to the tiny Q_c[x] and the weak position information in the pressures.
+    # Meanwhile the fault channel runs from the first sample: d^s is the first-order filter of y - x^_{k|k-1}.
     params = PlantParams.from_config()
-    obs = Ekbuio(ObserverConfig(), params)
+    cfg = ObserverConfig.from_config({"initial.position_source": source, "initial.position": 0.3})
+    obs = Ekbuio(cfg, params)
     x = static_equilibrium(params, 0.3)
     rng = np.random.default_rng(8)
     Y = x[[1, 2, 3, 4]] + np.array([0.015, 2e5, 2e5, 2e5]) * rng.standard_normal((2000, 4))
     res = obs.run(Y, np.zeros(2000))
-    assert np.all(res.calibrating) and np.all(res.sensor_fault == 0.0)
-    assert res.state[-1, 1] == pytest.approx(Y[:, 0].mean(), abs=2e-5)
-    assert res.covariance[-1, 1, 1] == pytest.approx(0.015**2 / 2000, rel=0.02)
-    assert np.all(res.covariance[:, 5, :] == 0.0)
+    assert np.all(res.calibrating)
+    R, s0 = 0.015**2, cfg.initial_position_std
+    if source == "prior":
+        info = 1.0 / s0**2 + 2000 / R
+        expect = (0.3 / s0**2 + Y[:, 0].sum() / R) / info
+    else:
+        info = 2000 / R
+        expect = Y[:, 0].mean()
+    assert res.state[-1, 1] == pytest.approx(expect, abs=2e-5)
+    assert res.covariance[-1, 1, 1] == pytest.approx(1.0 / info, rel=0.02)
+    g = cfg.fault_gain
+    d = np.zeros(2000)
+    first = 0 if source == "prior" else 1  # from the sensor, the first reading initialises and is not reused
+    prev_x = 0.3 if source == "prior" else Y[0, 0]
+    for k in range(first, 2000):
+        dk_1 = d[k - 1] if k > 0 else 0.0
+        d[k] = dk_1 + g * (Y[k, 0] - prev_x - dk_1)
+        prev_x = res.state[k, 1]
+    # x^_{k|k-1} is x^_{k-1} moved by v^ dt (v^ ~ mm/s while P_xx is large): a few um in the first samples.
+    np.testing.assert_allclose(res.sensor_fault, d, rtol=0, atol=1e-5)
+    assert np.max(np.abs(res.sensor_fault)) < 0.03  # armed from the first sample, and quiet
+
+
+def test_start_up_gate_bounds_come_from_the_plant_speed_limit() -> None:
+    # The allowances are the piston's travel at its top speed (steady motion at +-command_limit, relief-
+    # limited): per sample and over the fault channel's time constant. ~0.36 m/s on this plant.
+    from eha_observer.ekbuio import max_speed
+    from eha_plant_sim.envelope import steady_state
+
+    params = PlantParams.from_config()
+    obs = Ekbuio(ObserverConfig(), params)
+    v = max(abs(steady_state(params, 10.0).velocity), abs(steady_state(params, -10.0).velocity))
+    assert max_speed(params) == v
+    assert 0.3 < v < 0.4
+    gate, jump, drift = obs.calibration_bounds
+    assert gate == 4.0
+    assert jump == pytest.approx(v * 1e-3, rel=1e-12)
+    assert drift == pytest.approx(v * 0.010, rel=1e-12)
+
+
+def test_a_jump_at_start_up_is_rejected_by_the_calibration() -> None:
+    # A piston at rest at its known start position; the reading jumps by 0.1 m at sample 500 (a jump the
+    # piston cannot make in 1 ms: 0.36 mm at its top speed). The calibration ignores it (estimate stays within
+    # its noise of the truth), the fault channel sees it at once.
+    params = PlantParams.from_config()
+    cfg = ObserverConfig.from_config({"initial.position": 0.3})
+    obs = Ekbuio(cfg, params)
+    x = static_equilibrium(params, 0.3)
+    rng = np.random.default_rng(9)
+    Y = x[[1, 2, 3, 4]] + np.array([0.015, 2e5, 2e5, 2e5]) * rng.standard_normal((2000, 4))
+    Y[500:, 0] += 0.1
+    res = obs.run(Y, np.zeros(2000))
+    assert np.max(np.abs(res.state[:, 1] - 0.3)) < 1.5e-3
+    flags = np.abs(res.sensor_fault) > 0.03
+    assert not flags[:500].any() and flags[505:].all()
+    assert res.sensor_fault[-1] == pytest.approx(0.1, abs=0.012)
 
 
 def test_step_api_equals_batch_run_with_dropouts_and_bad_samples(cases: Callable[[str], Case]) -> None:
@@ -228,5 +284,5 @@ def test_covariance_stays_symmetric_and_positive_definite(cases: Callable[[str],
         P = cases(name).est.covariance[1:]
         np.testing.assert_array_equal(P, np.swapaxes(P, 1, 2))
         ev = np.linalg.eigvalsh(P / np.outer(STATE_SCALE, STATE_SCALE))
-        assert np.all(ev[: CAL - 1, 0] >= 0.0)  # calibration: d^s known (its row is 0), PSD
+        assert np.all(ev[: CAL - 1, 0] >= 0.0)  # calibration: PSD (P_dd starts at 0)
         assert np.all(ev[CAL:, 0] > 0.0), name  # afterwards positive definite
