@@ -24,6 +24,10 @@ TRUTH = "/eha/truth/state"  # sensor_msgs/JointState, labelled (TRUTH_NAMES), SI
 TRUTH_NAMES = ("piston_velocity", "piston_position", "p1", "p_head", "p_rod", "sensor_fault")
 # Plant input.
 COMMAND = "/eha/command"  # sensor_msgs/JointState, name ['pump_motor'], effort [V], stamp of the sample it answers
+# What the plant (or a hardware driver) actually applied over [t_{k-1}, t_k], stamped t_k (published with sample k):
+# the voltage after its command guard and its safe state, and whether the valves were held closed.
+APPLIED_INPUT = "/eha/plant/applied_input"  # sensor_msgs/JointState APPLIED_NAMES, effort [V, hold 0/1]
+VALVE_HOLD = "valve_hold"
 # Observer outputs.
 ESTIMATE = "/eha/observer/estimate"  # sensor_msgs/JointState ['piston'] position [m], velocity [m/s]
 ESTIMATE_PRESSURES = "/eha/observer/pressures"  # sensor_msgs/JointState labelled ['p1','p_head','p_rod'] [Pa]
@@ -40,6 +44,7 @@ DIAGNOSTICS = "/diagnostics"
 
 PISTON = "piston"
 PUMP_MOTOR = "pump_motor"
+APPLIED_NAMES = (PUMP_MOTOR, VALVE_HOLD)
 
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data  # best effort, keep last 5, volatile
 # Keep all: a reliable keep-last writer overwrites what a slow reader (the recorder on a loaded machine) has

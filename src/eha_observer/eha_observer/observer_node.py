@@ -164,6 +164,7 @@ class ObserverNode(Node):
         for ch, name in enumerate(topics.PRESSURES, start=1):
             self.create_subscription(FluidPressure, name, functools.partial(self._on_pressure, ch), SENSOR_SUB_QOS)
         self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
+        self.create_subscription(JointState, topics.APPLIED_INPUT, self._on_applied, SENSOR_SUB_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._poll_timer = self.create_timer(self._poll_period(), self._on_poll, clock=steady)
         self.create_timer(float(values["diagnostics_period"]), self._publish_diagnostics, clock=steady)
@@ -214,6 +215,14 @@ class ObserverNode(Node):
             self._bad_commands += 1
         self._run(self.sync.add_command(_stamp_ns(msg.header.stamp), volts, time.monotonic()))
 
+    def _on_applied(self, msg: JointState) -> None:
+        # The plant's applied input (realtime: the voltage it held and whether its valves were closed).
+        volts = _joint_value(msg.effort, msg.name, topics.PUMP_MOTOR)
+        hold = _joint_value(msg.effort, msg.name, topics.VALVE_HOLD)
+        if not (math.isfinite(volts) and math.isfinite(hold)):
+            return  # malformed: the sample falls back to the command (counted as applied_missing)
+        self._run(self.sync.add_applied(_stamp_ns(msg.header.stamp), volts, hold >= 0.5, time.monotonic()))
+
     def _on_poll(self) -> None:
         self._run(self.sync.poll(time.monotonic()))
 
@@ -230,7 +239,7 @@ class ObserverNode(Node):
 
     def _process(self, a: Process) -> None:
         sup = self.supervisor
-        out = sup.process(a.y, a.valid, a.voltage, a.initialise)
+        out = sup.process(a.y, a.valid, a.voltage, a.initialise, a.hold)
         self._failures, self._init_skipped, self._last_failure = sup.failures, sup.init_skipped, sup.last_failure
         if out.failure is not None:
             self.get_logger().error(
@@ -310,6 +319,8 @@ class ObserverNode(Node):
             "excluded_nonfinite [x,P1,Ph,Pr]": str(ex.nonfinite.tolist()),
             "excluded_out_of_range [x,P1,Ph,Pr]": str(ex.out_of_range.tolist()),
             "commands_missing": str(c.commands_missing),
+            "applied_input_missing": str(c.applied_missing),
+            "hold_samples": str(c.hold_samples),
             "commands_guarded (clamped, rejected, non-finite)": str(self._bad_commands),
             "duplicates": str(c.duplicates),
             "republished": str(self._republished),

@@ -12,7 +12,12 @@ Rules (`poll` / `add_*` return the actions to take, in order):
     it, so what is missing will not come), or when `timeout` wall seconds passed since its first part.
     A sample with no part at all before a later one is a predict-only step.
   * Lockstep: a command that never arrives is replaced, at give-up, by the last one received (counted).
-    Realtime: the plant holds the latest command, so the latest one stamped at or before t_{n-1} is used.
+    Realtime: the plant holds the latest command, so the latest one stamped at or before t_{n-1} is used -
+    unless the plant publishes its applied input (`add_applied`, /eha/plant/applied_input stamped t_n: the
+    voltage and valve hold it really applied over [t_{n-1}, t_n]). Once one has been seen it is a fifth part
+    of every sample (same waiting rules); a sample whose applied input is missing falls back to the command
+    (counted). In lockstep the plant applies exactly the guarded command and never holds, so the command
+    is used there (the in-process runner does the same).
   * A part of an already processed sample asks the node to re-publish its cached outputs (at most once per
     sample per `timeout`); older than the cache, or before the first sample, it is counted and ignored.
   * A stamp more than `max_gap` samples ahead or behind, or (lockstep) stamp 0 older than the cache,
@@ -48,6 +53,7 @@ class Process:
     voltage: float  # V held over [t_{k-1}, t_k] (0 and unused for an initialising sample)
     command_missing: bool  # the command of k-1 was not received: `voltage` is the last one known
     initialise: bool  # first sample of the stream (after start or restart)
+    hold: bool = False  # the plant held every valve closed over [t_{k-1}, t_k] (its safe state; realtime)
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,8 @@ class SyncCounters:
     dropouts: int = 0  # sample parts never received (per part)
     predict_only: int = 0  # samples with no part at all
     commands_missing: int = 0  # lockstep: command of k-1 replaced by the last one known
+    applied_missing: int = 0  # realtime: the plant's applied input of a sample never came (command used)
+    hold_samples: int = 0  # realtime: samples predicted with the valves closed (the plant's safe state)
     duplicates: int = 0  # parts of already processed samples (answered by re-publishing)
     stale: int = 0  # parts too old to answer, or from before the first sample
     restarts: int = 0  # stream restarted (time jump)
@@ -105,6 +113,8 @@ class SampleAssembler:
         self._commands: OrderedDict[int, float] = OrderedDict()
         self._done: OrderedDict[int, float] = OrderedDict()  # processed index -> wall time of last republish
         self._last_voltage: float | None = None
+        self._applied: dict[int, tuple[float, bool]] = {}  # sample index -> (V, hold) over [t_{k-1}, t_k]
+        self._applied_seen = False
 
     @property
     def next_index(self) -> int | None:
@@ -166,6 +176,27 @@ class SampleAssembler:
             self._commands.popitem(last=False)
         return self.poll(now)
 
+    def add_applied(self, stamp_ns: int, voltage: float, hold: bool, now: float) -> list[Action]:
+        """The plant's applied input stamped t_k: `voltage` V and `hold` over [t_{k-1}, t_k] (realtime only)."""
+        if self.lockstep:
+            return []  # lockstep: the guarded command is what the plant applied (module docstring)
+        k = self._index(stamp_ns)
+        if self._next is not None and (k < self._next or k > self._next + self.max_gap):
+            return []  # processed already, or a restart a sensor part will notice
+        self._applied_seen = True
+        self._applied[k] = (float(voltage), bool(hold))
+        return self.poll(now)
+
+    def _input_for(self, n: int) -> tuple[float, bool, bool]:
+        """(voltage, hold, substituted) over [t_{n-1}, t_n]: the applied input if it came, else the command."""
+        applied = self._applied.pop(n, None)
+        if applied is not None:
+            return applied[0], applied[1], False
+        if self._applied_seen:
+            self.counters.applied_missing += 1
+        voltage, missing = self._command_for(n)
+        return voltage, False, missing
+
     def _duplicate(self, k: int, stamp_ns: int, now: float) -> list[Action]:
         last = self._done.get(k)
         if last is None:
@@ -211,7 +242,7 @@ class SampleAssembler:
                 # Nothing at all of sample n, while later samples arrive: predict over it.
                 p = _Pending()
                 self.counters.predict_only += 1
-            complete = bool(p.present.all())
+            complete = bool(p.present.all()) and (initialise or not self._applied_seen or n in self._applied)
             has_command = initialise or not self.lockstep or (n - 1) in self._commands
             # A re-published sample brings all four parts: give its missing part REPEAT_GRACE_S to arrive
             # (the repeat of a part we hold can come first), so a part lost in transport is repaired by
@@ -220,9 +251,11 @@ class SampleAssembler:
             give_up = later or repeat_over or (now - p.first_wall >= self.timeout)
             if not ((complete and has_command) or give_up):
                 return out
-            voltage, missing = (0.0, False) if initialise else self._command_for(n)
+            voltage, hold, missing = (0.0, False, False) if initialise else self._input_for(n)
             if missing and not initialise:
                 self.counters.commands_missing += 1
+            if hold:
+                self.counters.hold_samples += 1
             self.counters.dropouts += int(NCH - p.present.sum()) if p.present.any() else 0
             self._pending.pop(n, None)
             self._next = n + 1
@@ -231,4 +264,8 @@ class SampleAssembler:
                 self._done.popitem(last=False)
             for old in [i for i in self._commands if i < n - 2 * CACHE]:
                 del self._commands[old]
-            out.append(Process(n, self.stamp_of(n), p.values.copy(), p.present.copy(), voltage, missing, initialise))
+            for old in [i for i in self._applied if i <= n]:
+                del self._applied[old]
+            out.append(
+                Process(n, self.stamp_of(n), p.values.copy(), p.present.copy(), voltage, missing, initialise, hold)
+            )

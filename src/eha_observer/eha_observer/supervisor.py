@@ -27,6 +27,7 @@ import numpy.typing as npt
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.errors import ObserverError
+from eha_plant_sim.model import MODE_HOLD
 
 
 @dataclass(frozen=True)
@@ -59,14 +60,21 @@ class SupervisedObserver:
         self.recovering = False
 
     def process(
-        self, y: npt.ArrayLike, valid: npt.ArrayLike | None, voltage: float, initialise: bool = False
+        self,
+        y: npt.ArrayLike,
+        valid: npt.ArrayLike | None,
+        voltage: float,
+        initialise: bool = False,
+        hold: bool = False,
     ) -> SupervisedOutput:
-        """Predict with `voltage` (V over [t_{k-1}, t_k]) and update with y_k [m, Pa, Pa, Pa] (module docstring)."""
+        """Predict with `voltage` (V over [t_{k-1}, t_k]; `hold`: the plant's safe state, every valve closed)
+        and update with y_k [m, Pa, Pa, Pa] (module docstring)."""
         if initialise:
             self.reset()
         failure: str | None = None
+        mode = MODE_HOLD if hold else None  # None: the valve mode follows the voltage's sign
         try:
-            est = self.observer.step(y, valid, voltage)
+            est = self.observer.step(y, valid, voltage, mode)
         except ObserverError as exc:
             if not self.observer.initialized:
                 self.init_skipped += 1  # no usable position to start from: try again on the next sample
@@ -78,7 +86,7 @@ class SupervisedObserver:
             self.detector.reset()
             self.recovering = True
             try:
-                est = self.observer.step(y, valid, voltage)  # re-initialise from this sample's measurements
+                est = self.observer.step(y, valid, voltage, mode)  # re-initialise from this sample's measurements
             except ObserverError:
                 self.init_skipped += 1
                 self.flag = False

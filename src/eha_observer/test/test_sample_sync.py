@@ -128,3 +128,34 @@ def test_lockstep_stamp_zero_after_the_cache_is_a_restart() -> None:
     out = _all(sa, 0, 0.0)  # sample 0 again, long after: the plant restarted
     assert len(out) == 1 and out[0].initialise and out[0].k == 0
     assert sa.counters.restarts == 1
+
+
+def test_realtime_predicts_with_the_applied_input_and_its_hold() -> None:
+    # The plant's applied input stamped t_k is the input over [t_{k-1}, t_k]; once seen it is a fifth part.
+    sa = SampleAssembler(MS, lockstep=False, timeout=1.0)
+    _all(sa, 0, 0.0)
+    sa.add_command(0, 3.0, 0.0)
+    assert sa.add_applied(1 * MS, 3.0, False, 0.0) == []  # parts of sample 1 not in yet
+    out = _all(sa, 1, 0.0)
+    assert out[0].k == 1 and out[0].voltage == 3.0 and not out[0].hold
+    # Watchdog trip: the controller said 3 V, the plant held 0 V with the valves closed.
+    sa.add_command(1 * MS, 3.0, 0.0)
+    assert _all(sa, 2, 0.0) == []  # waits for the applied input now that the plant sends it
+    out = sa.add_applied(2 * MS, 0.0, True, 0.0)
+    assert out[0].k == 2 and out[0].voltage == 0.0 and out[0].hold and not out[0].command_missing
+    assert sa.counters.hold_samples == 1
+    # A sample whose applied input never comes falls back to the command, at give-up (counted).
+    _all(sa, 3, 0.0)
+    out = sa.poll(1.5)
+    assert out[0].k == 3 and out[0].voltage == 3.0 and not out[0].hold
+    assert sa.counters.applied_missing == 1
+
+
+def test_lockstep_ignores_the_applied_input() -> None:
+    # In lockstep the plant applies the guarded command and never holds: the command path, unchanged.
+    sa = SampleAssembler(MS, lockstep=True, timeout=1.0)
+    _all(sa, 0, 0.0)
+    assert sa.add_applied(1 * MS, 7.0, True, 0.0) == []
+    sa.add_command(0, 2.5, 0.0)
+    out = _all(sa, 1, 0.0)
+    assert out[0].voltage == 2.5 and not out[0].hold

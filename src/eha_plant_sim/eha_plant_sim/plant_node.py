@@ -4,6 +4,9 @@ Publishes sample k (one header stamp per sample, README "Topics"):
     /eha/sensors/position        sensor_msgs/JointState ['piston'] position [m]           SENSOR_QOS
     /eha/sensors/{p1,p_head,p_rod} sensor_msgs/FluidPressure [Pa], variance = noise std^2  SENSOR_QOS
     /eha/truth/state             sensor_msgs/JointState labelled topics.TRUTH_NAMES        RELIABLE_QOS
+    /eha/plant/applied_input     sensor_msgs/JointState ['pump_motor', 'valve_hold'] effort [V, 0/1]: the input
+                                 applied over [t_{k-1}, t_k] (after the guard; 0 V + 1 in the safe state), one per
+                                 stepped sample, stamped t_k                                               SENSOR_QOS
     /clock                       rosgraph_msgs/Clock = t_k (lockstep only)                 CLOCK_QOS
     /diagnostics                 diagnostic_msgs/DiagnosticArray, every diagnostics_period (wall)
 Subscribes:
@@ -119,6 +122,7 @@ class PlantSimNode(Node):
             self.create_publisher(FluidPressure, name, topics.SENSOR_QOS) for name in topics.PRESSURES
         )
         self._pub_truth = self.create_publisher(JointState, topics.TRUTH, topics.RELIABLE_QOS)
+        self._pub_applied = self.create_publisher(JointState, topics.APPLIED_INPUT, topics.SENSOR_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, topics.CLOCK_QOS) if self._lockstep else None
         self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
@@ -216,6 +220,19 @@ class PlantSimNode(Node):
         self._last_sample = sample
         self._published += 1
 
+    def _publish_applied(self) -> None:
+        """The input that drove the plant into its current sample k, stamped t_k (docs/safety.md driver contract).
+
+        Published for every stepped sample, also those a late realtime tick steps without publishing their
+        sensor readings (overruns), so an observer can predict over every interval with what was applied.
+        """
+        volts, hold = self._sim.applied_input
+        msg = JointState()
+        msg.header.stamp = _stamp(self._sample_stamp_ns(self._sim.k))
+        msg.name = list(topics.APPLIED_NAMES)
+        msg.effort = [float(volts), 1.0 if hold else 0.0]
+        self._pub_applied.publish(msg)
+
     def _advance(self, voltage: float, hold: bool = False) -> bool:
         """Step the plant one period (`hold`: 0 V, all valves closed); False (and stop) on an integration failure."""
         try:
@@ -224,6 +241,7 @@ class PlantSimNode(Node):
             self._failed = str(exc)
             self.get_logger().error(f"plant integration failed, simulation stopped: {exc}")
             return False
+        self._publish_applied()
         return True
 
     # -- commands ---------------------------------------------------------------------------------------

@@ -193,6 +193,7 @@ class PlantSimulator:
         self._x = self.initial_state.copy()
         self._k = 0
         self._sample: SensorSample | None = None
+        self._applied = (0.0, False)
 
     def _generators(self) -> tuple[np.random.Generator, np.random.Generator]:
         noise_seq, burst_seq = np.random.SeedSequence(self.config.seed).spawn(2)
@@ -206,6 +207,15 @@ class PlantSimulator:
         self._x = self.initial_state.copy()
         self._k = 0
         self._sample = None
+        self._applied = (0.0, False)
+
+    @property
+    def applied_input(self) -> tuple[float, bool]:
+        """(voltage V, hold) applied over [t_{k-1}, t_k], the interval that ended at the current sample k.
+
+        hold = all four valves closed (the safe state). Sample 0 has no such interval: (0.0, False).
+        """
+        return self._applied
 
     @property
     def k(self) -> int:
@@ -298,6 +308,7 @@ class PlantSimulator:
             raise IntegrationError(f"non-finite plant state after sample {self._k} with {v!r} V from {self._x!r}")
         self._x = xn
         self._k += 1
+        self._applied = (v, bool(hold))
         return xn.copy()
 
     def run(self, voltages: FloatArray, holds: npt.NDArray[np.bool_] | None = None) -> SimulationRecord:

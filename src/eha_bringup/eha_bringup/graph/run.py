@@ -90,6 +90,7 @@ def expected_topics() -> tuple[str, ...]:
         topics.POSITION,
         *topics.PRESSURES,
         topics.TRUTH,
+        topics.APPLIED_INPUT,
         topics.COMMAND,
         topics.ESTIMATE,
         topics.ESTIMATE_PRESSURES,
