@@ -56,6 +56,7 @@ plant_sim:
       out_of_range: clamp           # |V| > model.command_limit: clamp | reject (hold last valid)
     sensors:                        # noise std from the seed's R_k (Section 5.1.2), converted to SI
       position_std: 0.015           # m        R_k row 2: .015^2 m^2
+      position_zero: 0.0            # m        the position sensor measures from here (full retraction); read-only
       p1_std: 2.0e5                 # Pa       R_k row 3: 2^2 bar^2
       p_head_std: 2.0e5             # Pa       R_k row 4: 2^2 bar^2
       p_rod_std: 2.0e5              # Pa       R_k row 5: printed "2", read as 2^2 bar^2

@@ -9,6 +9,9 @@ scenario:
   variants:
     ftc_on: {ftc_switch: {enabled: true}}
     ftc_off: {ftc_switch: {enabled: false}}
+    # The seed's geometry (docs/experiments.md): the sensor's zero at the start of the motion (0.25 m), so the
+    # 30 % gain loss is 0.3 (x - 0.25), at most 15 mm on these +-0.05 m steps, instead of 0.3 x ~ 75 mm.
+    ftc_off_seed_zero: {ftc_switch: {enabled: false}, plant_sim: {sensors: {position_zero: 0.25}}}
 plant_sim:
   ros__parameters:
     faults:

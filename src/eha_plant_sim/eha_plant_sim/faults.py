@@ -17,7 +17,9 @@ ends). Kinds (seed Section 5.2: additive fault from t = 15 s, gain 0 at t = 9 s,
 
 Composition (per channel, per sample k; y_h = healthy noisy reading of eha_plant_sim.sensors):
 
-    1. y = (prod of active gains) * y_h                the sensor's scale (its noise scales with it)
+    1. y = z + (prod of active gains) * (y_h - z)      the sensor's scale about its zero z (its noise scales
+                                                       with it); z = `sensors.position_zero` for the position
+                                                       (the sensor measures x - z), 0 for the gauge pressures
     2. y = y + (sum of active additive terms)          bias, drift, interference on the output
     3. y = replacement of the first active nonfinite   corrupted value (ADC / driver)
     4. y = held value while any stuck fault is active  frozen output; held = channel output (after 1-4)
@@ -426,10 +428,16 @@ class FaultInjector:
     ----------
     specs : sequence of FaultSpec (names unique)
     rng : numpy Generator of the noise-burst draws
+    zeros : the zero of each channel's sensor, shape (4,) [m, Pa, Pa, Pa] (a gain acts about it); default 0
     """
 
-    def __init__(self, specs: Sequence[FaultSpec], rng: np.random.Generator) -> None:
+    def __init__(
+        self, specs: Sequence[FaultSpec], rng: np.random.Generator, zeros: Sequence[float] | None = None
+    ) -> None:
         self._rng = rng
+        self._zeros = [0.0] * NCH if zeros is None else [float(z) for z in zeros]
+        if len(self._zeros) != NCH or not all(math.isfinite(z) for z in self._zeros):
+            raise FaultSpecError(f"sensor zeros must be {NCH} finite values, got {zeros!r}")
         self._last: FloatArray | None = None  # channel outputs of the previous sample
         self._held: list[float | None] = [None] * NCH
         self.set_specs(specs)
@@ -489,7 +497,8 @@ class FaultInjector:
                 dropped[c] = True
         out = np.empty(NCH, dtype=np.float64)
         for c in range(NCH):
-            y = gain[c] * float(y_h[c]) + add[c]
+            z = self._zeros[c]
+            y = (gain[c] * float(y_h[c]) if z == 0.0 else z + gain[c] * (float(y_h[c]) - z)) + add[c]
             rep = replacement[c]
             if rep is not None:
                 y = rep

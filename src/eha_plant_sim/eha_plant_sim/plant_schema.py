@@ -125,6 +125,16 @@ BASE_SPECS: tuple[ParamSpec, ...] = (
         choices=OUT_OF_RANGE_POLICIES,
     ),
     ParamSpec("sensors.position_std", "double", "position sensor noise std (seed R_k: 0.015 m)", "m", 0.0, 1.0),
+    ParamSpec(
+        "sensors.position_zero",
+        "double",
+        "zero of the position sensor: it measures x - zero (the driver adds the zero back), so a gain fault"
+        " scales the reading about this point; 0 = full retraction, the seed's Fig 13 = the start of the motion",
+        "m",
+        -100.0,
+        100.0,
+        read_only=True,
+    ),
     ParamSpec("sensors.p1_std", "double", "pump-line pressure noise std (seed R_k: 2 bar)", "Pa", 0.0, 1e7),
     ParamSpec("sensors.p_head_std", "double", "head pressure noise std (seed R_k: 2 bar)", "Pa", 0.0, 1e7),
     ParamSpec("sensors.p_rod_std", "double", "rod pressure noise std (seed R_k: 2 bar)", "Pa", 0.0, 1e7),

@@ -101,6 +101,7 @@ class SimulatorConfig:
     noise: SensorNoise
     faults: tuple[FaultSpec, ...]
     command_policy: str  # 'clamp' | 'reject' (eha_common.command_guard)
+    position_zero: float = 0.0  # m, the position sensor's zero (a gain fault scales the reading about it)
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> SimulatorConfig:
@@ -126,6 +127,7 @@ class SimulatorConfig:
             noise=noise,
             faults=specs_from_params(values),
             command_policy=str(values["command.out_of_range"]),
+            position_zero=float(values.get("sensors.position_zero", 0.0)),
         )
         static_equilibrium(plant, cfg.initial_position)  # raises when the start state does not exist
         return cfg
@@ -189,7 +191,7 @@ class PlantSimulator:
         self.initial_state.setflags(write=False)
         noise_rng, burst_rng = self._generators()
         self._sensors = SensorModel(config.noise, noise_rng)
-        self._faults = FaultInjector(config.faults, burst_rng)
+        self._faults = FaultInjector(config.faults, burst_rng, (config.position_zero, 0.0, 0.0, 0.0))
         self._x = self.initial_state.copy()
         self._k = 0
         self._sample: SensorSample | None = None

@@ -312,3 +312,16 @@ def test_bad_specs_are_rejected_with_the_reason(params: dict, needle: str) -> No
 def test_seed_fault_files(file: str, expected) -> None:
     specs = specs_from_params(load_params_file(config_dir() / "faults" / file, "plant_sim"))
     assert specs == (expected,)
+
+
+def test_gain_scales_the_reading_about_the_sensor_zero() -> None:
+    # A sensor measuring from z = 0.25 m (seed Fig 13 geometry): y = z + g (y_h - z); an offset adds on top.
+    specs = (GainFault(name="g", start=0.0, value=0.7), StepFault(name="b", start=0.0, value=0.01))
+    inj = FaultInjector(specs, np.random.default_rng(0), (0.25, 0.0, 0.0, 0.0))
+    y = inj.apply(1.0, np.array([0.30, 1.0e6, 2.0e6, 3.0e5])).values
+    assert y[0] == pytest.approx(0.25 + 0.7 * 0.05 + 0.01, abs=1e-15)
+    np.testing.assert_array_equal(y[1:], [1.0e6, 2.0e6, 3.0e5])  # gauge pressures: zero 0
+    # Zero at full retraction (default): the same gain is 0.3 x of error.
+    assert pos(injector(GainFault(name="g", start=0.0, value=0.7)), 1.0, np.array([0.30, 0, 0, 0.0])) == 0.7 * 0.30
+    with pytest.raises(FaultSpecError, match="zeros"):
+        FaultInjector(specs, np.random.default_rng(0), (math.nan, 0.0, 0.0, 0.0))

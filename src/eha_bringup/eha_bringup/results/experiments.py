@@ -56,8 +56,12 @@ CHECKS: tuple[Check, ...] = (
               lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}, end stop {r.get('hit_end_stop')}")
         for s in ("additive_sine", "gain_zero_saw")
     ),
-    Check("gain_07_multistep__ftc_off", "FTC off: 30% +- 15% more error", lambda r: 1.15 <= _ratio(r) <= 1.45,
-          lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}"),
+    # The seed's Fig 13 figure on the seed's geometry (sensor zero at the start of the motion); with the zero at
+    # full retraction the same gain loss is a 5x larger reading error, and more than the seed's 30 % follows.
+    Check("gain_07_multistep__ftc_off_seed_zero", "FTC off, sensor zero at the start: 30% +- 15% more error",
+          lambda r: 1.15 <= _ratio(r) <= 1.45, lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}"),
+    Check("gain_07_multistep__ftc_off", "FTC off, sensor zero at full retraction: more than 30% + 15% more error",
+          lambda r: _ratio(r) > 1.45, lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}"),
     Check("kappa_sweep__kappa_1.2", "kappa 1.2 never flags",
           lambda r: not r.get("detected") and r.get("false_alarms_before_fault") == 0,
           lambda r: f"detected {r.get('detected')}, false alarms {r.get('false_alarms_before_fault')}"),
