@@ -14,10 +14,10 @@ from eha_bringup.results.metrics import compute_metrics
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
 
-# The one figure this model cannot reproduce, kept visible as a strict xfail (docs/experiments.md):
-# the sensor's zero is at full retraction, so gain 0.7 hides 30 % of the ABSOLUTE position (~0.1 m at
-# 0.25 m) and the error without FTC grows ~9x, not by the seed's 30 %.
-KNOWN_UNMET = {("gain_07_multistep__ftc_off", "FTC off: 30% +- 15% more error")}
+# The one figure this model cannot reproduce, kept visible as a strict xfail (docs/experiments.md): even with
+# the sensor's zero at the start of the motion (the seed's geometry) gain 0.7 leaves the piston 21 mm off on
+# the 0.30 / 0.20 m plateaus, +72 % error against the seed's 30 % (at full retraction: ~9x).
+KNOWN_UNMET = {("gain_07_multistep__ftc_off_seed_zero", "FTC off, sensor zero at the start: 30% +- 15% more error")}
 
 
 @pytest.fixture(scope="module")

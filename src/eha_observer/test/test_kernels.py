@@ -51,6 +51,19 @@ def test_prediction_is_the_plant_integrator(voltage: float, substeps: int) -> No
     assert Xp[5] == 0.01  # d^s: random walk, mean unchanged
 
 
+def test_hold_prediction_is_the_plant_safe_state_step() -> None:
+    # The plant's safe state (0 V, every valve closed, mode 0): the observer predicts it bit for bit, and it
+    # differs from the prediction with the last command the controller sent (what the observer did before).
+    x = _moving_state(2.0)
+    X = np.append(x, 0.0)
+    Xh, _, st = kernels.predict(X, np.eye(6), 0.0, 0, DT, 2, P_ARR, np.zeros(6), False)
+    assert st == kernels.STATUS_OK
+    np.testing.assert_array_equal(Xh[:5], zoh_step_kernel(x, 0.0, 0, DT, 2, P_ARR))
+    Xc, _, _ = kernels.predict(X, np.eye(6), 2.0, 1, DT, 2, P_ARR, np.zeros(6), False)
+    # Valves closed: within 1 ms the piston brakes (0.129 -> 0.067 m/s) and the head pressure drops by 2 bar.
+    assert Xc[0] - Xh[0] > 0.03 and Xc[3] - Xh[3] > 1e5
+
+
 def _fd_jacobian(x: np.ndarray, voltage: float, mode: int, substeps: int) -> np.ndarray:
     """Scaled central-difference Jacobian of the plant's ZOH map over one sample period."""
     Jfd = np.empty((5, 5))
