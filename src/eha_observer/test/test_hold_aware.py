@@ -6,7 +6,7 @@ again. The observer runs exactly as its node does in realtime: the sample matche
 fed the four sensor parts, the commands and the plant's applied input (what /eha/plant/applied_input carries),
 then SupervisedObserver (EKBUIO + detector) with the matched voltage and hold. Counter-check: without the
 applied input (a driver that does not publish it, i.e. the observer before) the estimate is several mm off in
-every hold and the filter inconsistent (NIS ~7x its dof).
+every hold and the filter inconsistent (mean NIS ~40x its 4 dof).
 """
 
 from __future__ import annotations

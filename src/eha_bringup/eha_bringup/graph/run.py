@@ -368,6 +368,7 @@ def _required_subscribers() -> dict[str, int]:
         topics.POSITION: 3,  # observer, ftc_switch, recorder
         **dict.fromkeys(topics.PRESSURES, 2),  # observer, recorder
         topics.COMMAND: 4,  # plant, observer, recorder, this runner
+        topics.APPLIED_INPUT: 2,  # observer, recorder
         topics.ESTIMATE: 2,  # ftc_switch, recorder
         topics.FAULT_ESTIMATE: 2,  # ftc_switch, recorder
         topics.FEEDBACK: 2,  # controller, recorder
