@@ -32,7 +32,8 @@ def run() -> ClosedLoopRun:
 
 
 def test_normalized_trace_of_the_initial_covariance_by_hand(run: ClosedLoopRun) -> None:
-    obs = make_observer()
+    # Started from the first reading (no start-up position prior, so no update at sample 0):
+    obs = make_observer(ObserverConfig.from_config({"initial.position_source": "sensor"}))
     obs.initialize(run.measured[0])
     # P_0 = diag(0.05^2, 0.015^2, (2e5)^2 x 3, 0) over N = (1 m/s, 0.5 m, 4e6 Pa x 3, 0.5 m):
     expected = 0.05**2 / 1.0 + 0.015**2 / 0.25 + 3 * (2e5 / 4e6) ** 2 + 0.0
