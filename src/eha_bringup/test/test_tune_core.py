@@ -178,7 +178,7 @@ def test_replay_equals_the_supervised_observer_fed_like_the_node(short_run, poli
     trace_bound 3e-5: the covariance check fails right after the calibration, on every sample from then on
     (reset and re-initialise from the same sample each time), which the batch kernel does not check."""
     run = short_run
-    run.valid[:3, 0] = False  # no position in the first samples: the node skips them until it can initialise
+    run.valid[:3, 0] = False  # no position in the first samples: the known start position initialises anyway
     run.measured[:3, 0] = np.nan
     run.valid[200, 1:] = False
     run.voltage[150:160] = 25.0  # beyond the 10 V limit: clamped, or rejected (last valid held)
@@ -201,8 +201,8 @@ def test_replay_equals_the_supervised_observer_fed_like_the_node(short_run, poli
     np.testing.assert_array_equal(rep.d, expected)
     assert len(rep.failures) == failures
     if trace_bound == 100.0:
-        assert failures == 0 and rep.streams == ((3, 300), (300, 600))
-        assert not rep.processed[:3].any() and rep.calibrating[3 : 3 + 100].all() and not rep.calibrating[103]
+        assert failures == 0 and rep.streams == ((0, 300), (300, 600))
+        assert rep.processed[:3].all() and rep.calibrating[:100].all() and not rep.calibrating[100]
     else:
         assert failures > 100 and len(rep.streams) == failures + 2
 

@@ -239,7 +239,10 @@ class ObserverNode(Node):
 
     def _process(self, a: Process) -> None:
         sup = self.supervisor
-        out = sup.process(a.y, a.valid, a.voltage, a.initialise, a.hold)
+        # A stream restart in mid-run (a stalled observer, a time jump) finds the piston anywhere: only the first
+        # stream, or a lockstep plant restarted at sim time 0, starts from the known start-up position.
+        mid_run = a.initialise and self.sync.counters.restarts > 0 and not (self._lockstep and a.stamp_ns == 0)
+        out = sup.process(a.y, a.valid, a.voltage, a.initialise, a.hold, from_sensor=mid_run)
         self._failures, self._init_skipped, self._last_failure = sup.failures, sup.init_skipped, sup.last_failure
         if out.failure is not None:
             self.get_logger().error(

@@ -53,9 +53,13 @@ class SupervisedObserver:
         self.last: Estimate | None = None
         self.flag = False
 
-    def reset(self) -> None:
-        """Start again (stream restart): the next sample initialises, with the normal start-up calibration."""
-        self.observer.reset()
+    def reset(self, from_sensor: bool = False) -> None:
+        """Start again (stream restart): the next sample initialises, with the normal start-up calibration.
+
+        from_sensor : the piston is not known to be at its start-up position (a restart in mid-run): start the
+        position from the reading (Ekbuio.reset).
+        """
+        self.observer.reset(from_sensor)
         self.detector.reset()
         self.recovering = False
 
@@ -66,11 +70,12 @@ class SupervisedObserver:
         voltage: float,
         initialise: bool = False,
         hold: bool = False,
+        from_sensor: bool = False,
     ) -> SupervisedOutput:
         """Predict with `voltage` (V over [t_{k-1}, t_k]; `hold`: the plant's safe state, every valve closed)
-        and update with y_k [m, Pa, Pa, Pa] (module docstring)."""
+        and update with y_k [m, Pa, Pa, Pa] (module docstring). `from_sensor`: see `reset`."""
         if initialise:
-            self.reset()
+            self.reset(from_sensor)
         failure: str | None = None
         mode = MODE_HOLD if hold else None  # None: the valve mode follows the voltage's sign
         try:

@@ -203,7 +203,7 @@ def replay(
                         if start is not None:
                             streams.append((start, k))
                         start = None
-                        obs.reset()
+                        obs.reset(from_sensor=True)  # as SupervisedObserver: mid-run, not at the start position
                     try:  # re-initialise from this sample's measurements (SupervisedObserver)
                         put(k, obs.step(y[k], valid[k], float(u_prev[k])))
                         start = k
