@@ -254,8 +254,11 @@ def test_bad_inputs_raise_clear_errors() -> None:
     obs = make_observer()
     with pytest.raises(MeasurementError, match=r"shape \(4,\)"):
         obs.step(np.zeros(3))
+    # Started from the first reading, an unusable position cannot initialise; from the known start position it can.
+    from_reading = make_observer(ObserverConfig.from_config({"initial.position_source": "sensor"}))
     with pytest.raises(ObserverError, match="position reading"):
-        obs.step(np.array([np.nan, 1e5, 1e5, 0.0]))
+        from_reading.step(np.array([np.nan, 1e5, 1e5, 0.0]))
+    assert make_observer().step(np.array([np.nan, 1e5, 1e5, 0.0])).position == 0.25
     obs.step(np.array([0.25, 1.6e5, 1.6e5, 0.0]))
     with pytest.raises(MeasurementError, match="not finite"):
         obs.step(np.array([0.25, 1.6e5, 1.6e5, 0.0]), voltage=float("nan"))
