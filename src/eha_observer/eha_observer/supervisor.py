@@ -27,6 +27,7 @@ import numpy.typing as npt
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.errors import ObserverError
+from eha_plant_sim.model import MODE_HOLD
 
 
 @dataclass(frozen=True)
@@ -52,21 +53,33 @@ class SupervisedObserver:
         self.last: Estimate | None = None
         self.flag = False
 
-    def reset(self) -> None:
-        """Start again (stream restart): the next sample initialises, with the normal start-up calibration."""
-        self.observer.reset()
+    def reset(self, from_sensor: bool = False) -> None:
+        """Start again (stream restart): the next sample initialises, with the normal start-up calibration.
+
+        from_sensor : the piston is not known to be at its start-up position (a restart in mid-run): start the
+        position from the reading (Ekbuio.reset).
+        """
+        self.observer.reset(from_sensor)
         self.detector.reset()
         self.recovering = False
 
     def process(
-        self, y: npt.ArrayLike, valid: npt.ArrayLike | None, voltage: float, initialise: bool = False
+        self,
+        y: npt.ArrayLike,
+        valid: npt.ArrayLike | None,
+        voltage: float,
+        initialise: bool = False,
+        hold: bool = False,
+        from_sensor: bool = False,
     ) -> SupervisedOutput:
-        """Predict with `voltage` (V over [t_{k-1}, t_k]) and update with y_k [m, Pa, Pa, Pa] (module docstring)."""
+        """Predict with `voltage` (V over [t_{k-1}, t_k]; `hold`: the plant's safe state, every valve closed)
+        and update with y_k [m, Pa, Pa, Pa] (module docstring). `from_sensor`: see `reset`."""
         if initialise:
-            self.reset()
+            self.reset(from_sensor)
         failure: str | None = None
+        mode = MODE_HOLD if hold else None  # None: the valve mode follows the voltage's sign
         try:
-            est = self.observer.step(y, valid, voltage)
+            est = self.observer.step(y, valid, voltage, mode)
         except ObserverError as exc:
             if not self.observer.initialized:
                 self.init_skipped += 1  # no usable position to start from: try again on the next sample
@@ -74,11 +87,11 @@ class SupervisedObserver:
             failure = str(exc)
             self.failures += 1
             self.last_failure = failure
-            self.observer.reset()
+            self.observer.reset(from_sensor=True)  # mid-run: the piston is not at its start-up position
             self.detector.reset()
             self.recovering = True
             try:
-                est = self.observer.step(y, valid, voltage)  # re-initialise from this sample's measurements
+                est = self.observer.step(y, valid, voltage, mode)  # re-initialise from this sample's measurements
             except ObserverError:
                 self.init_skipped += 1
                 self.flag = False

@@ -101,6 +101,7 @@ class SimulatorConfig:
     noise: SensorNoise
     faults: tuple[FaultSpec, ...]
     command_policy: str  # 'clamp' | 'reject' (eha_common.command_guard)
+    position_zero: float = 0.0  # m, the position sensor's zero (a gain fault scales the reading about it)
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> SimulatorConfig:
@@ -126,6 +127,7 @@ class SimulatorConfig:
             noise=noise,
             faults=specs_from_params(values),
             command_policy=str(values["command.out_of_range"]),
+            position_zero=float(values.get("sensors.position_zero", 0.0)),
         )
         static_equilibrium(plant, cfg.initial_position)  # raises when the start state does not exist
         return cfg
@@ -189,10 +191,11 @@ class PlantSimulator:
         self.initial_state.setflags(write=False)
         noise_rng, burst_rng = self._generators()
         self._sensors = SensorModel(config.noise, noise_rng)
-        self._faults = FaultInjector(config.faults, burst_rng)
+        self._faults = FaultInjector(config.faults, burst_rng, (config.position_zero, 0.0, 0.0, 0.0))
         self._x = self.initial_state.copy()
         self._k = 0
         self._sample: SensorSample | None = None
+        self._applied = (0.0, False)
 
     def _generators(self) -> tuple[np.random.Generator, np.random.Generator]:
         noise_seq, burst_seq = np.random.SeedSequence(self.config.seed).spawn(2)
@@ -206,6 +209,15 @@ class PlantSimulator:
         self._x = self.initial_state.copy()
         self._k = 0
         self._sample = None
+        self._applied = (0.0, False)
+
+    @property
+    def applied_input(self) -> tuple[float, bool]:
+        """(voltage V, hold) applied over [t_{k-1}, t_k], the interval that ended at the current sample k.
+
+        hold = all four valves closed (the safe state). Sample 0 has no such interval: (0.0, False).
+        """
+        return self._applied
 
     @property
     def k(self) -> int:
@@ -298,6 +310,7 @@ class PlantSimulator:
             raise IntegrationError(f"non-finite plant state after sample {self._k} with {v!r} V from {self._x!r}")
         self._x = xn
         self._k += 1
+        self._applied = (v, bool(hold))
         return xn.copy()
 
     def run(self, voltages: FloatArray, holds: npt.NDArray[np.bool_] | None = None) -> SimulationRecord:

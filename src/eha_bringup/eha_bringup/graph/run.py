@@ -76,6 +76,7 @@ def expected_topics() -> tuple[str, ...]:
         topics.POSITION,
         *topics.PRESSURES,
         topics.TRUTH,
+        topics.APPLIED_INPUT,
         topics.COMMAND,
         topics.ESTIMATE,
         topics.ESTIMATE_PRESSURES,
@@ -353,6 +354,7 @@ def _required_subscribers() -> dict[str, int]:
         topics.POSITION: 3,  # observer, ftc_switch, recorder
         **dict.fromkeys(topics.PRESSURES, 2),  # observer, recorder
         topics.COMMAND: 4,  # plant, observer, recorder, this runner
+        topics.APPLIED_INPUT: 2,  # observer, recorder
         topics.ESTIMATE: 2,  # ftc_switch, recorder
         topics.FAULT_ESTIMATE: 2,  # ftc_switch, recorder
         topics.FEEDBACK: 2,  # controller, recorder

@@ -60,8 +60,12 @@ CHECKS: tuple[Check, ...] = (
               lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}, end stop {r.get('hit_end_stop')}")
         for s in ("additive_sine", "gain_zero_saw")
     ),
-    Check("gain_07_multistep__ftc_off", "FTC off: 30% +- 15% more error", lambda r: 1.15 <= _ratio(r) <= 1.45,
-          lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}"),
+    # The seed's Fig 13 figure on the seed's geometry (sensor zero at the start of the motion); with the zero at
+    # full retraction the same gain loss is a 5x larger reading error, and more than the seed's 30 % follows.
+    Check("gain_07_multistep__ftc_off_seed_zero", "FTC off, sensor zero at the start: 30% +- 15% more error",
+          lambda r: 1.15 <= _ratio(r) <= 1.45, lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}"),
+    Check("gain_07_multistep__ftc_off", "FTC off, sensor zero at full retraction: more than 30% + 15% more error",
+          lambda r: _ratio(r) > 1.45, lambda r: f"ratio {_f(r.get('rmse_ratio_after_before'))}"),
     Check("kappa_sweep__kappa_1.2", "kappa 1.2 never flags",
           lambda r: not r.get("detected") and r.get("false_alarms_before_fault") == 0,
           lambda r: f"detected {r.get('detected')}, false alarms {r.get('false_alarms_before_fault')}"),
@@ -91,10 +95,11 @@ class KnownDeviation:
 
 KNOWN_DEVIATIONS: tuple[KnownDeviation, ...] = (
     KnownDeviation(
-        "gain_07_multistep__ftc_off",
-        "FTC off: 30% +- 15% more error",
-        "the sensor's zero is at full retraction, so gain 0.7 hides 30 % of the absolute position (~0.1 m at "
-        "0.25 m) and the error without FTC grows ~9x, not by the seed's 30 %",
+        "gain_07_multistep__ftc_off_seed_zero",
+        "FTC off, sensor zero at the start: 30% +- 15% more error",
+        "even with the sensor's zero at the start of the motion (the seed's geometry) gain 0.7 leaves the piston "
+        "~21 mm off on the 0.30 / 0.20 m plateaus: about +72 % error against the seed's 30 % (with the zero at "
+        "full retraction ~9x, the row below)",
     ),
 )
 
