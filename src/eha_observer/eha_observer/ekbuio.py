@@ -307,6 +307,41 @@ class Ekbuio:
         self._X, self._Ps, self._k = X, Ps, k
         return Estimate(k, X, P, nu, S, float(nis), int(dof), used, cal)
 
+    # ---- access for the isolation bank (eha_observer.isolation) -------------------------------------
+    def bank_arguments(
+        self,
+    ) -> tuple[float, int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, float, FloatArray]:
+        """(dt, substeps, p, qs, rs, C_k, Ebar column, fault row, g, limits): the kernel arguments of `step`
+        that a bank member shares with this observer (eha_observer.bank.bank_step)."""
+        cfg = self._config
+        return (
+            cfg.sample_period,
+            cfg.substeps,
+            self._p,
+            self._qs,
+            self._rs,
+            self._C,
+            self._ebar_col,
+            self.decoupling.fault_row,
+            self._g,
+            self._limits,
+        )
+
+    def scaled_state(self) -> tuple[FloatArray, FloatArray]:
+        """Copies of X_{k|k} (6,) SI and P_{k|k} (6, 6) in the kernels' scaled units."""
+        return self._X.copy(), self._Ps.copy()
+
+    def load_state(self, state: FloatArray, scaled_covariance: FloatArray) -> None:
+        """Replace X_{k|k} and P_{k|k} (scaled units, as `scaled_state`) of the current sample k (reconfiguration
+        after a sensor isolation: the state of the bank member that never used the faulty sensor)."""
+        if not self.initialized:
+            raise ObserverError("load_state: the observer is not initialised")
+        X = np.array(state, dtype=np.float64)
+        P = np.array(scaled_covariance, dtype=np.float64)
+        if X.shape != (NX_AUG,) or P.shape != (NX_AUG, NX_AUG) or not (np.isfinite(X).all() and np.isfinite(P).all()):
+            raise ObserverError(f"load_state: need a finite state (6,) and covariance (6, 6), got {X.shape}, {P.shape}")
+        self._X, self._Ps = X, P
+
     def predict_only(self, voltage: float, mode: int | None = None) -> Estimate:
         """A step without measurements (every sample of k missing)."""
         return self.step(np.full(NY, np.nan), np.zeros(NY, dtype=np.bool_), voltage, mode)

@@ -8,13 +8,19 @@ load sees, whatever the sensor says.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+
+SENSORS: tuple[str, ...] = ("position", "p1", "p_head", "p_rod")  # isolation columns, eha_plant_sim.sensors order
+ISOLATION_GRACE_S = 0.1  # s: an isolation this soon after a fault window ended still belongs to that fault
+FaultWindow = tuple[str, float, float]  # (sensor, start s, end s) of one injected fault
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,8 @@ class RunSeries:
     command: FloatArray  # V
     injected_fault: FloatArray  # m, sensor reading minus healthy reading (0 where healthy, NaN where dropped)
     stroke: float = 0.5  # m
+    isolated: BoolArray | None = None  # (n, 4) sensors isolated by the observer [position, P1, Ph, Pr]
+    fault_windows: tuple[FaultWindow, ...] = ()  # every injected fault (sensor, start, end), from the plant's faults
 
 
 @dataclass(frozen=True)
@@ -55,8 +63,11 @@ class RunMetrics:
     control_effort_integral_vs: float
     hit_end_stop: bool
     estimate_error_max_after_fault_m: float
+    isolated_sensor: str | None = None  # first sensor isolated, None if none
+    isolation_delay_s: float = math.nan  # first isolation of the first faulty sensor - its fault's start
+    wrong_isolations: int = 0  # isolations of a sensor that had no fault then
 
-    def as_dict(self) -> dict[str, float | int | bool | None]:
+    def as_dict(self) -> dict[str, float | int | bool | str | None]:
         return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in asdict(self).items()}
 
 
@@ -106,6 +117,7 @@ def compute_metrics(run: RunSeries, transient_s: float = 2.0, onset: float | Non
     est_err_after = np.abs(run.estimate - run.position)[after] if after.any() else np.array([])
     est_err_after = est_err_after[np.isfinite(est_err_after)]
     margin = 2e-3
+    iso = isolation_figures(t, run.isolated, run.fault_windows)
     return RunMetrics(
         samples=int(t.size),
         duration_s=float(t[-1] - t[0]) if t.size else 0.0,
@@ -124,4 +136,59 @@ def compute_metrics(run: RunSeries, transient_s: float = 2.0, onset: float | Non
         control_effort_integral_vs=float(np.nansum(np.abs(run.command)) * dt),
         hit_end_stop=bool(np.any(run.position < margin) or np.any(run.position > run.stroke - margin)),
         estimate_error_max_after_fault_m=float(np.max(est_err_after)) if est_err_after.size else math.nan,
+        isolated_sensor=iso.isolated_sensor,
+        isolation_delay_s=iso.isolation_delay_s,
+        wrong_isolations=iso.wrong_isolations,
     )
+
+
+def fault_windows_from_params(plant_values: Mapping[str, Any]) -> tuple[FaultWindow, ...]:
+    """(sensor, start, end) of every fault of a plant_sim parameter mapping (`faults.*`); () without faults."""
+    from eha_plant_sim.faults import specs_from_params
+
+    return tuple((f.sensor, f.start, f.end) for f in specs_from_params(plant_values))
+
+
+@dataclass(frozen=True)
+class IsolationFigures:
+    """`isolated_sensor`, `isolation_delay_s` and `wrong_isolations` of a run (RunMetrics)."""
+
+    isolated_sensor: str | None
+    isolation_delay_s: float
+    wrong_isolations: int
+
+
+def isolation_figures(
+    t: FloatArray, isolated: BoolArray | None, windows: Sequence[FaultWindow], grace_s: float = ISOLATION_GRACE_S
+) -> IsolationFigures:
+    """Isolation figures from the per-sample isolation matrix (n, 4) and the injected fault windows.
+
+    An isolation event is a rising edge of a sensor's column (set at the first sample counts). It is right
+    when a fault of that sensor is active then (start <= t < end + grace_s), wrong otherwise. The delay is
+    that of the earliest fault: its sensor's first isolation at or after its start, minus the start.
+    """
+    if isolated is None or isolated.size == 0:
+        return IsolationFigures(None, math.nan, 0)
+    iso = np.asarray(isolated, dtype=bool)
+    prev = np.vstack([np.zeros((1, iso.shape[1]), dtype=bool), iso[:-1]])
+    rise = iso & ~prev
+    first_t = math.inf
+    first_sensor: str | None = None
+    wrong = 0
+    for c in range(iso.shape[1]):
+        name = SENSORS[c]
+        edges = np.flatnonzero(rise[:, c])
+        if edges.size and t[edges[0]] < first_t:
+            first_t, first_sensor = float(t[edges[0]]), name
+        for e in edges:
+            te = float(t[e])
+            if not any(s == name and start <= te < end + grace_s for s, start, end in windows):
+                wrong += 1
+    delay = math.nan
+    if windows:
+        sensor, start, _end = min(windows, key=lambda w: w[1])
+        c = SENSORS.index(sensor)
+        hits = np.flatnonzero(iso[:, c] & (t >= start))
+        if hits.size:
+            delay = float(t[hits[0]] - start)
+    return IsolationFigures(first_sensor, delay, wrong)

@@ -6,6 +6,7 @@ Per sample k (docs/architecture.md):
     sample_k   = plant.measure(k)                         # sensors at t_k (noise, faults)
     estimate_k = observer.step(y_k, valid_k, u_{k-1})     # EKBUIO predict k-1 -> k, update with y_k
     flag_k     = detector.update(d^s_k)
+    isolated_k = isolator.step(...)                       # the bank blind to one pressure sensor each
     feedback_k = switch.select(y_pos_k, x^_pos_k, flag_k)  # the flag switch
     u_k        = controller.step(r(t_k), feedback_k)
     plant.step(u_k)                                       # ZOH over [t_k, t_{k+1}]
@@ -48,6 +49,8 @@ class LoopLog:
     command: FloatArray  # V
     stroke: float
     wall_time_s: float
+    isolated: npt.NDArray[np.bool_] | None = None  # (n, 4) sensors isolated [position, P1, Ph, Pr]
+    fault_windows: tuple[tuple[str, float, float], ...] = ()  # (sensor, start s, end s) of every injected fault
 
     def series(self) -> RunSeries:
         return RunSeries(
@@ -62,6 +65,8 @@ class LoopLog:
             command=self.command,
             injected_fault=self.injected_fault,
             stroke=self.stroke,
+            isolated=self.isolated,
+            fault_windows=self.fault_windows,
         )
 
 
@@ -80,6 +85,7 @@ class ClosedLoop:
         from eha_observer.config import build_config, load_plant_params, plant_command_policy
         from eha_observer.detector import FaultDetector
         from eha_observer.ekbuio import Ekbuio
+        from eha_observer.isolation import IsolatingObserver, IsolationConfig, SensorIsolator
         from eha_observer.supervisor import SupervisedObserver
         from eha_plant_sim import plant_schema
         from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
@@ -97,6 +103,8 @@ class ClosedLoop:
         self.detector = FaultDetector(dcfg)
         # The observer node's failure handling (reset from the measurements, estimate withheld while recovering).
         self.supervised = SupervisedObserver(self.observer, self.detector)
+        # The node's sensor isolation (bank of EKBUIOs, eha_observer.isolation) after the observer's step.
+        self.fdi = IsolatingObserver(self.supervised, SensorIsolator(IsolationConfig.from_params(obs_values)))
         self.switch = FlagSwitch(SwitchConfig.from_params(SWITCH_SCHEMA.validate(params["ftc_switch"])))
         ctl_values = CONTROLLER_SCHEMA.validate(params["controller"])
         self.controller = PositionController.from_params(ctl_values)
@@ -106,7 +114,7 @@ class ClosedLoop:
 
     def run(self, duration: float) -> LoopLog:
         """Run samples 0..N, t_N = duration (s)."""
-        plant, sup, sw, ctl = self.plant, self.supervised, self.switch, self.controller
+        plant, fdi, sw, ctl = self.plant, self.fdi, self.switch, self.controller
         n_steps = round(duration / plant.dt)
         n = n_steps + 1
         t = np.empty(n)
@@ -119,6 +127,7 @@ class ClosedLoop:
         feedback = np.full(n, np.nan)
         reference = np.empty(n)
         command = np.empty(n)
+        isolated = np.zeros((n, 4), dtype=bool)
         source: list[str] = []
         u_prev = 0.0
         start = time.perf_counter()
@@ -130,11 +139,13 @@ class ClosedLoop:
             measured[k] = np.where(s.valid, y, np.nan)
             valid[k] = s.valid
             injected[k] = s.position_fault
-            o = sup.process(y, np.array(s.valid), u_prev)
+            o, iso = fdi.process(y, np.array(s.valid), u_prev)
             e = o.estimate
             if e is not None:
                 est[k] = e.state
                 flag[k] = o.flag
+            if iso is not None:
+                isolated[k] = iso.isolated
             usable = e is not None and o.estimate_usable
             sel = sw.select(
                 s.position if s.valid[0] else None,
@@ -167,6 +178,8 @@ class ClosedLoop:
             command,
             self.stroke,
             wall,
+            isolated,
+            tuple((f.sensor, f.start, f.end) for f in plant.faults),
         )
 
 

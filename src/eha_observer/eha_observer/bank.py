@@ -1,0 +1,198 @@
+"""Compiled (numba) observer bank for sensor-fault isolation: the generalised observer scheme (GOS, Frank 1990).
+
+Shapes and units follow eha_observer.uio: X = [v, x_p, P1, Ph, Pr, d^s], y = [x_p + d^s, P1, Ph, Pr]. The bank
+has m members (m = 3 here: one per pressure sensor); member i is the EKBUIO of eha_observer.kernels with the
+measurement rows `blind[i]` removed from its update (its own sensor and every sensor already isolated). Its
+plant state is decoupled from the position sensor by the UIO channel like the main observer's, so every
+member is blind to the position sensor as far as the plant state goes (docs/observer.md, "Sensor-fault
+isolation").
+
+One call per sample k (all members in one compiled loop, the same input as the main observer):
+
+    screen y_k; for each member i:
+        X_{k|k-1}, P_{k|k-1} = predict(X_{k-1}, P_{k-1}, u_{k-1})                  (kernels.predict, eq 36)
+        z_{i,c} = (y_c - C_c X_{k|k-1}) / sqrt(C_c P_{k|k-1} C_c^T + R_c)          every usable row c, (m, 4)
+        X_k, P_k = update(X_{k|k-1}, P_{k|k-1}, y_k, usable & ~blind[i])           (kernels.update, eqs 37-38)
+
+z_{i,c} of a row the member does not use is its prediction of sensor c from the other sensors and the model
+(an output-estimation residual, unaffected by a fault of sensor c); z of a row it uses is its innovation.
+Without a fault every z_{i,c} is N(0, 1) (the filter is consistent: docs/observer.md, NIS).
+
+Residual tests (Page's CUSUM, Basseville & Nikiforov 1993, sec 2.2), per member and pressure row, in
+log-likelihood-ratio units:
+
+    mean shift by +-delta (sigma units), two-sided:
+        g+_k = max(0, g+_{k-1} + delta z_k - delta^2 / 2),  g-_k = max(0, g-_{k-1} - delta z_k - delta^2 / 2)
+    variance collapse to lambda (frozen or attenuated output) on the whitened increments e_k = (z_k - z_{k-1})/sqrt 2:
+        gv_k = max(0, gv_{k-1} - ln(lambda) / 2 - e_k^2 (1/lambda - 1) / 2)
+
+alarm_{i,c} = g+ > h_mean or g- > h_mean or gv > h_var. A missing row leaves its statistics unchanged.
+
+Decision (single fault at a time, GOS): pressure sensor s is isolated at sample k when
+    (a) the member blind to s sees the fault: alarm_{s,s} (its prediction of sensor s disagrees),
+    (b) that member is consistent: no alarm_{s,c} on the rows c it uses,
+    (c) every other member (which uses sensor s) sees it too: alarm_{j,s} for all j != s not isolated,
+and s is the only sensor meeting (a)-(c); or when row s delivered no usable sample for `dropout_samples`
+consecutive samples (dropout, non-finite or implausible readings).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from eha_common.jit import njit
+from eha_observer.kernels import NXA, NYM, OUTPUT_SCALE, STATE_SCALE, STATUS_OK, predict, screen, update
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+# Why a sensor was isolated (IsolationState.reason): 0 not isolated.
+REASON_NONE = 0
+REASON_MEAN = 1  # mean-shift CUSUM (bias, gain, drift)
+REASON_VARIANCE = 2  # variance-collapse CUSUM (stuck, attenuated)
+REASON_NO_DATA = 3  # no usable sample for dropout_samples samples
+REASON_FLAG = 4  # position sensor: the EKBUIO's d^s detector flag
+
+
+@njit
+def bank_step(
+    Xb: FloatArray,
+    Psb: FloatArray,
+    blind: np.ndarray,
+    y: FloatArray,
+    valid: np.ndarray,
+    voltage: float,
+    mode: int,
+    calibrating: bool,
+    dt: float,
+    substeps: int,
+    p: FloatArray,
+    qs: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    fault_row: int,
+    g: float,
+    limits: FloatArray,
+) -> tuple[FloatArray, np.ndarray, IntArray]:
+    """Step every member over [t_{k-1}, t_k] and update it with y_k (module docstring), in place.
+
+    Xb (m, 6) SI states, Psb (m, 6, 6) scaled covariances (kernels), blind (m, 4) rows each member ignores;
+    the other arguments as kernels.step. Returns (z (m, 4) normalised prior residuals, NaN where the row is
+    unusable; used (4,) the usable rows of y_k; status (m,) kernels status, a failed member keeps its state).
+    """
+    m = Xb.shape[0]
+    used, _reason = screen(y, valid, limits)
+    z = np.full((m, NYM), np.nan)
+    status = np.zeros(m, dtype=np.int64)
+    mask = np.empty(NYM, dtype=np.bool_)
+    for i in range(m):
+        Xp, Pp, st = predict(Xb[i], Psb[i], voltage, mode, dt, substeps, p, qs, calibrating)
+        if st != STATUS_OK:
+            status[i] = st
+            continue
+        for c in range(NYM):
+            if not used[c]:
+                continue
+            r = y[c] / OUTPUT_SCALE[c]
+            s = rs[c]
+            for j in range(NXA):
+                r -= C[c, j] * Xp[j] / STATE_SCALE[j]
+                for t in range(NXA):
+                    s += C[c, j] * Pp[j, t] * C[c, t]
+            z[i, c] = r / math.sqrt(s) if s > 0.0 else math.nan
+        for c in range(NYM):
+            mask[c] = used[c] and not blind[i, c]
+        Xu, Pu, _nu, _S, _nis, _dof, st = update(Xp, Pp, y, mask, rs, C, ebar_col, fault_row, g, calibrating)
+        if st != STATUS_OK:
+            status[i] = st
+            continue
+        for j in range(NXA):
+            Xb[i, j] = Xu[j]
+            for t in range(NXA):
+                Psb[i, j, t] = Pu[j, t]
+    return z, used, status
+
+
+@njit
+def cusum_update(
+    z: FloatArray,
+    z_prev: FloatArray,
+    g_pos: FloatArray,
+    g_neg: FloatArray,
+    g_var: FloatArray,
+    delta: float,
+    log_lambda: float,
+    inv_lambda: float,
+) -> None:
+    """Advance the CUSUM statistics (m, 4) in place with the residuals z (m, 4) (module docstring).
+
+    z_prev (m, 4) holds the last finite residual of each row (NaN before the first); a NaN z leaves the row's
+    statistics unchanged. Row 0 (position) is skipped: the position sensor is tested through d^s.
+    """
+    m = z.shape[0]
+    half_d2 = 0.5 * delta * delta
+    for i in range(m):
+        for c in range(1, NYM):
+            zi = z[i, c]
+            if not math.isfinite(zi):
+                continue
+            a = g_pos[i, c] + delta * zi - half_d2
+            g_pos[i, c] = a if a > 0.0 else 0.0
+            b = g_neg[i, c] - delta * zi - half_d2
+            g_neg[i, c] = b if b > 0.0 else 0.0
+            zp = z_prev[i, c]
+            if math.isfinite(zp):
+                e2 = 0.5 * (zi - zp) * (zi - zp)
+                v = g_var[i, c] - 0.5 * log_lambda - 0.5 * e2 * (inv_lambda - 1.0)
+                g_var[i, c] = v if v > 0.0 else 0.0
+            z_prev[i, c] = zi
+
+
+@njit
+def decide(
+    g_pos: FloatArray,
+    g_neg: FloatArray,
+    g_var: FloatArray,
+    h_mean: float,
+    h_var: float,
+    member_row: IntArray,
+    isolated: np.ndarray,
+) -> tuple[int, int]:
+    """The GOS decision of the module docstring over the pressure rows: (row, reason) or (-1, 0).
+
+    member_row (m,) the row each member is blind to; isolated (4,) rows already isolated (excluded).
+    """
+    m = member_row.shape[0]
+    found = -1
+    why = REASON_NONE
+    for i in range(m):
+        s = member_row[i]
+        if isolated[s]:
+            continue
+        a_mean = g_pos[i, s] > h_mean or g_neg[i, s] > h_mean
+        a_var = g_var[i, s] > h_var
+        if not (a_mean or a_var):
+            continue  # (a)
+        consistent = True
+        for c in range(1, NYM):
+            if c != s and not isolated[c] and (g_pos[i, c] > h_mean or g_neg[i, c] > h_mean or g_var[i, c] > h_var):
+                consistent = False  # (b)
+        if not consistent:
+            continue
+        seen = True
+        for j in range(m):
+            r = member_row[j]
+            if j != i and not isolated[r] and not (g_pos[j, s] > h_mean or g_neg[j, s] > h_mean or g_var[j, s] > h_var):
+                seen = False  # (c)
+        if not seen:
+            continue
+        if found >= 0:
+            return -1, REASON_NONE  # two candidates: not isolable yet
+        found = s
+        why = REASON_MEAN if a_mean else REASON_VARIANCE
+    return found, why

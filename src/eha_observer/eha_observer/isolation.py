@@ -1,0 +1,319 @@
+"""Sensor-fault isolation for the four EHA sensors (ROS-free): a bank of EKBUIOs each blind to one pressure sensor.
+
+The generalised observer scheme (GOS, Frank 1990; docs/observer.md "Sensor-fault isolation" for the choice):
+member i of the bank is the EKBUIO without pressure sensor i; the main observer (the seed's EKBUIO, whose
+estimate feeds the FTC switch) uses every sensor not yet isolated. The numerics are in eha_observer.bank
+(all members in one compiled call per sample); this module keeps the bank's state, applies the decision and
+reconfigures. Per sample k, after the main observer's step (eha_observer.supervisor):
+
+    out = isolator.step(main_estimate, main_flag, y_k, valid_k, u_{k-1}, kappa)
+    out.isolated   (4,) bool   [position, P1, Ph, Pr] isolated at sample k
+    out.reason     (4,) int    bank.REASON_* (mean shift, variance collapse, no data, d^s flag)
+    out.residual   (4,)        d^s [m] for the position; z of the member blind to the sensor [sigma] for P1, Ph, Pr
+    out.statistic  (4,)        test statistic over its threshold (>= 1: alarm): |d^s| / kappa; max CUSUM / h
+    out.newly      tuple[int]  sensors isolated at this sample
+
+Position sensor: its residual is d^s, already decoupled from the plant state by the UIO in every member and in
+the main observer; it is isolated while the main detector's flag is raised (the seed's rule, unchanged), or
+after `dropout_samples` samples without a usable reading. Pressure sensor s: isolated by bank.decide (GOS
+signature) or after `dropout_samples` samples without a usable reading; then latched until the stream
+restarts. Reconfiguration on isolating pressure sensor s: the main observer and every member take the state
+and covariance of the member blind to s (never corrupted by s) and ignore row s from the next sample on, so
+the position estimate stays valid and the remaining sensors keep being tested (a second pressure fault is
+isolated among the rest; a position fault is still flagged by d^s).
+
+`IsolatingObserver` wraps SupervisedObserver + SensorIsolator for the node and the in-process runner: the same
+calls in the same order, so both give the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from eha_observer import bank
+from eha_observer.ekbuio import Ekbuio, Estimate
+from eha_observer.errors import ObserverConfigError
+from eha_observer.supervisor import SupervisedObserver, SupervisedOutput
+from eha_observer.uio import NY, Y_P1, Y_PH, Y_POS, Y_PR
+from eha_plant_sim.integrator import mode_for
+from eha_plant_sim.sensors import CHANNELS
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+MEMBER_ROWS: tuple[int, ...] = (Y_P1, Y_PH, Y_PR)  # member i is blind to this measurement row
+SENSORS: tuple[str, ...] = CHANNELS  # ('position', 'p1', 'p_head', 'p_rod'), measurement row order
+REASON_NAMES: dict[int, str] = {
+    bank.REASON_NONE: "",
+    bank.REASON_MEAN: "mean shift",
+    bank.REASON_VARIANCE: "frozen or attenuated",
+    bank.REASON_NO_DATA: "no usable samples",
+    bank.REASON_FLAG: "d^s above kappa",
+}
+
+
+@dataclass(frozen=True)
+class IsolationConfig:
+    """Settings of the bank and its tests (config/observer.yaml `isolation.*`, docs/observer.md).
+
+    enabled : run the bank (False: no pressure-sensor isolation; the position entry still follows the flag)
+    mean_shift : delta of the mean-shift CUSUM, in standard deviations of the residual
+    mean_threshold : h of the mean-shift CUSUM (log-likelihood ratio)
+    variance_ratio : lambda of the variance-collapse CUSUM (variance of a frozen / attenuated output over R)
+    variance_threshold : h of the variance-collapse CUSUM (log-likelihood ratio)
+    dropout_samples : consecutive samples without a usable reading that isolate a sensor
+    """
+
+    enabled: bool = True
+    mean_shift: float = 2.0
+    mean_threshold: float = 20.0
+    variance_ratio: float = 0.1
+    variance_threshold: float = 30.0
+    dropout_samples: int = 20
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, (bool, np.bool_)):
+            raise ObserverConfigError(f"parameter 'isolation.enabled' = {self.enabled!r} must be a bool")
+        for name in ("mean_shift", "mean_threshold", "variance_threshold"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ObserverConfigError(f"parameter 'isolation.{name}' = {value!r} must be finite and > 0")
+        if not (math.isfinite(self.variance_ratio) and 0.0 < self.variance_ratio < 1.0):
+            raise ObserverConfigError(
+                f"parameter 'isolation.variance_ratio' = {self.variance_ratio!r} must be in (0, 1) "
+                "(the variance of a frozen or attenuated output, relative to the healthy one)"
+            )
+        d = self.dropout_samples
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
+            raise ObserverConfigError(f"parameter 'isolation.dropout_samples' = {d!r} must be an integer >= 1")
+
+    def replace(self, **changes: Any) -> IsolationConfig:
+        return replace(self, **changes)
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any]) -> IsolationConfig:
+        return cls(
+            enabled=bool(values["isolation.enabled"]),
+            mean_shift=float(values["isolation.mean_shift"]),
+            mean_threshold=float(values["isolation.mean_threshold"]),
+            variance_ratio=float(values["isolation.variance_ratio"]),
+            variance_threshold=float(values["isolation.variance_threshold"]),
+            dropout_samples=int(values["isolation.dropout_samples"]),
+        )
+
+
+@dataclass(frozen=True)
+class IsolationOutput:
+    """Isolation result of one sample (module docstring); arrays of shape (4,) in measurement row order."""
+
+    isolated: BoolArray
+    reason: npt.NDArray[np.int64]
+    residual: FloatArray
+    statistic: FloatArray
+    newly: tuple[int, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the isolated sensors, in row order."""
+        return tuple(SENSORS[i] for i in range(NY) if self.isolated[i])
+
+
+class SensorIsolator:
+    """The bank's state (members, CUSUMs, dropout counts, isolations) and the per-sample decision."""
+
+    def __init__(self, config: IsolationConfig | None = None) -> None:
+        self._config = config if config is not None else IsolationConfig()
+        m = len(MEMBER_ROWS)
+        self._rows = np.array(MEMBER_ROWS, dtype=np.int64)
+        self._Xb = np.zeros((m, 6))
+        self._Psb = np.zeros((m, 6, 6))
+        self._blind = np.zeros((m, NY), dtype=np.bool_)
+        self._gp = np.zeros((m, NY))
+        self._gn = np.zeros((m, NY))
+        self._gv = np.zeros((m, NY))
+        self._zprev = np.full((m, NY), np.nan)
+        self._z = np.full((m, NY), np.nan)
+        self._nodata = np.zeros(NY, dtype=np.int64)
+        self._latched = np.zeros(NY, dtype=np.bool_)  # isolated pressure rows (position: never latched here)
+        self._latched_reason = np.zeros(NY, dtype=np.int64)
+        self.isolated_at: dict[int, int] = {}  # row -> sample index of its (latest) isolation
+        self.member_failures = 0
+        self._synced = False
+
+    @property
+    def config(self) -> IsolationConfig:
+        return self._config
+
+    def set_config(self, config: IsolationConfig) -> None:
+        """New settings (runtime set); statistics and isolations are kept."""
+        self._config = config
+
+    @property
+    def ignored(self) -> BoolArray:
+        """Measurement rows the main observer must not use (isolated pressure sensors), (4,)."""
+        return self._latched.copy()
+
+    @property
+    def any_ignored(self) -> bool:
+        return bool(self._latched.any())
+
+    def clear(self) -> None:
+        """Forget everything (stream restart): no isolation, the bank re-syncs on the next sample."""
+        self._latched[:] = False
+        self._latched_reason[:] = 0
+        self._blind[:] = False
+        self.isolated_at.clear()
+        self._nodata[:] = 0
+        self._synced = False
+
+    def _sync(self, X: FloatArray, Ps: FloatArray) -> None:
+        """Every member takes (X, Ps scaled) and its blind rows; the tests start afresh."""
+        for i, row in enumerate(MEMBER_ROWS):
+            self._Xb[i] = X
+            self._Psb[i] = Ps
+            self._blind[i] = self._latched
+            self._blind[i, row] = True
+        self._gp[:] = 0.0
+        self._gn[:] = 0.0
+        self._gv[:] = 0.0
+        self._zprev[:] = np.nan
+        self._synced = True
+
+    def step(
+        self,
+        observer: Ekbuio,
+        est: Estimate,
+        flag: bool,
+        y: FloatArray,
+        valid: BoolArray,
+        voltage: float,
+        kappa: float,
+    ) -> IsolationOutput:
+        """Advance the bank to sample est.k (after the main observer's step) and decide (module docstring).
+
+        observer : the main EKBUIO (its state is replaced on a pressure isolation); est, flag : its output
+        of this sample; y, valid : the sample as the main observer got it before masking; voltage : V held
+        over [t_{k-1}, t_k]; kappa : the detector's threshold (m), for the position entry's statistic.
+        """
+        cfg = self._config
+        newly: list[int] = []
+        reason = np.zeros(NY, dtype=np.int64)
+        residual = np.full(NY, np.nan)
+        statistic = np.full(NY, np.nan)
+        if cfg.enabled:
+            if est.k == 0 or not self._synced:  # the main observer (re-)initialised: start from its state
+                X0, P0 = observer.scaled_state()
+                self._sync(X0, P0)
+                used = observer_usable(observer, y, valid)
+            else:
+                args = observer.bank_arguments()
+                z, used, status = bank.bank_step(
+                    self._Xb,
+                    self._Psb,
+                    self._blind,
+                    y,
+                    valid,
+                    float(voltage),
+                    mode_for(voltage),
+                    est.calibrating,
+                    *args,
+                )
+                if status.any():  # a member failed: it restarts from the main observer's state
+                    self.member_failures += int(np.count_nonzero(status))
+                    X0, P0 = observer.scaled_state()
+                    for i in np.flatnonzero(status):
+                        self._Xb[i], self._Psb[i] = X0, P0
+                        self._gp[i] = self._gn[i] = self._gv[i] = 0.0
+                        self._zprev[i] = np.nan
+                        z[i] = np.nan
+                self._z = z
+                lam = cfg.variance_ratio
+                bank.cusum_update(
+                    z, self._zprev, self._gp, self._gn, self._gv, cfg.mean_shift, math.log(lam), 1.0 / lam
+                )
+            self._nodata = np.where(used, 0, self._nodata + 1)
+            row, why = bank.decide(
+                self._gp, self._gn, self._gv, cfg.mean_threshold, cfg.variance_threshold, self._rows, self._latched
+            )
+            candidates: list[tuple[int, int]] = [] if row < 0 else [(row, why)]
+            for r in MEMBER_ROWS:
+                if not self._latched[r] and self._nodata[r] >= cfg.dropout_samples and r != row:
+                    candidates.append((r, bank.REASON_NO_DATA))
+            for r, why in candidates:
+                self._isolate(observer, r, why, est.k)
+                newly.append(r)
+            for i, r in enumerate(MEMBER_ROWS):
+                residual[r] = self._z[i, r]
+                statistic[r] = max(
+                    self._gp[i, r] / cfg.mean_threshold,
+                    self._gn[i, r] / cfg.mean_threshold,
+                    self._gv[i, r] / cfg.variance_threshold,
+                )
+        else:
+            self._nodata = np.where(observer_usable(observer, y, valid), 0, self._nodata + 1)
+        isolated = self._latched.copy()
+        reason[:] = self._latched_reason
+        pos_nodata = self._nodata[Y_POS] >= cfg.dropout_samples
+        if flag or pos_nodata:
+            isolated[Y_POS] = True
+            reason[Y_POS] = bank.REASON_FLAG if flag else bank.REASON_NO_DATA
+        d = est.sensor_fault
+        residual[Y_POS] = d
+        statistic[Y_POS] = abs(d) / kappa if math.isfinite(d) else math.inf
+        return IsolationOutput(isolated, reason, residual, statistic, tuple(newly))
+
+    def _isolate(self, observer: Ekbuio, row: int, why: int, k: int) -> None:
+        """Latch `row` and reconfigure: main observer and members take the state of the member blind to it."""
+        i = MEMBER_ROWS.index(row)
+        X, Ps = self._Xb[i].copy(), self._Psb[i].copy()
+        self._latched[row] = True
+        self._latched_reason[row] = why
+        self.isolated_at[row] = k
+        observer.load_state(X, Ps)
+        self._sync(X, Ps)
+
+
+def observer_usable(observer: Ekbuio, y: FloatArray, valid: BoolArray) -> BoolArray:
+    """Rows of y usable by the observer (valid, finite, plausible), without counting exclusions."""
+    from eha_observer import kernels
+
+    used, _ = kernels.screen(y, valid, observer.bank_arguments()[-1])
+    return used
+
+
+class IsolatingObserver:
+    """SupervisedObserver (EKBUIO + detector + failure handling) followed by the SensorIsolator, per sample.
+
+    The main observer gets the sample with the isolated pressure rows removed; the bank gets it whole.
+    """
+
+    def __init__(self, supervised: SupervisedObserver, isolator: SensorIsolator) -> None:
+        self.supervised = supervised
+        self.isolator = isolator
+        self.last: IsolationOutput | None = None
+
+    def process(
+        self, y: npt.ArrayLike, valid: npt.ArrayLike | None, voltage: float, initialise: bool = False
+    ) -> tuple[SupervisedOutput, IsolationOutput | None]:
+        """One sample (SupervisedObserver.process arguments); the isolation output is None when the observer
+        produced no estimate for this sample."""
+        if initialise:
+            self.isolator.clear()
+        ya = np.asarray(y, dtype=np.float64)
+        va = np.ones(NY, dtype=np.bool_) if valid is None else np.asarray(valid, dtype=np.bool_)
+        main_valid: npt.ArrayLike | None = valid
+        if self.isolator.any_ignored:
+            main_valid = va & ~self.isolator.ignored
+        out = self.supervised.process(ya, main_valid, voltage, initialise)
+        if out.estimate is None:
+            return out, None
+        kappa = self.supervised.detector.config.kappa
+        iso = self.isolator.step(self.supervised.observer, out.estimate, out.flag, ya, va, voltage, kappa)
+        self.last = iso
+        return out, iso
