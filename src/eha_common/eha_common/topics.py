@@ -29,6 +29,11 @@ ESTIMATE = "/eha/observer/estimate"  # sensor_msgs/JointState ['piston'] positio
 ESTIMATE_PRESSURES = "/eha/observer/pressures"  # sensor_msgs/JointState labelled ['p1','p_head','p_rod'] [Pa]
 FAULT_ESTIMATE = "/eha/observer/sensor_fault"  # sensor_msgs/JointState ['sensor_fault'] position = d^s [m]
 FAULT_FLAG = "/eha/observer/fault_flag"  # std_msgs/Bool, transient local
+# Sensor-fault isolation (eha_observer.isolation): JointState ISOLATION_NAMES, position = isolated 0/1,
+# velocity = residual (d^s m for the position, normalised residual for the pressures), effort = statistic / threshold.
+ISOLATION = "/eha/observer/isolation"  # sensor_msgs/JointState, reliable, every sample
+ISOLATION_NAMES = ("position", "p1", "p_head", "p_rod")
+ISOLATED_SENSORS = "/eha/observer/isolated_sensors"  # std_msgs/String 'p_head,position' ('' = none), latched, on change
 # FTC switch outputs.
 FEEDBACK = "/eha/ftc/feedback"  # sensor_msgs/JointState ['piston'] position [m], stamp of the sample
 FEEDBACK_SOURCE = "/eha/ftc/source"  # std_msgs/String 'sensor' | 'estimate' | 'none', transient local

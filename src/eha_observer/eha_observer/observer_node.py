@@ -8,6 +8,9 @@ Publishes   topics.ESTIMATE            JointState ['piston'] position [m], veloc
             topics.FAULT_ESTIMATE      JointState ['sensor_fault', 'fault_flag', 'nis']
                                        position [d^s m, flag 0/1, NIS (NaN: predict-only)] reliable
             topics.FAULT_FLAG          std_msgs/Bool, every sample, LATCHED_QOS (transient local)
+            topics.ISOLATION           JointState ['position', 'p1', 'p_head', 'p_rod'] position = isolated 0/1,
+                                       velocity = residual, effort = statistic / threshold       reliable
+            topics.ISOLATED_SENSORS    std_msgs/String, the isolated sensors ('' = none), LATCHED_QOS, on change
             /diagnostics               diagnostic_msgs/DiagnosticArray every diagnostics_period
 Every output of sample k carries the stamp t_k of its sensor messages. Matching, dropouts, duplicates and
 restarts follow eha_observer.sample_sync; the plant model is read from the plant's own parameter file
@@ -35,7 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from scipy.stats import chi2
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, String
 
 from eha_common import topics
 from eha_common.command_guard import CommandGuard, CommandStatus
@@ -47,6 +50,7 @@ from eha_common.watchdog import StreamMonitor
 from eha_observer.config import NODE_NAME, SCHEMA, build_config, load_plant_params, plant_command_policy
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import Ekbuio, Estimate
+from eha_observer.isolation import REASON_NAMES, IsolatingObserver, IsolationConfig, IsolationOutput, SensorIsolator
 from eha_observer.sample_sync import CACHE, Process, Republish, SampleAssembler
 from eha_observer.supervisor import SupervisedObserver
 
@@ -138,6 +142,7 @@ class ObserverNode(Node):
         self.guard = CommandGuard(plant.command_limit, plant_command_policy(str(values["plant_params_file"])))
         self.detector = FaultDetector(dcfg)
         self.supervisor = SupervisedObserver(self.observer, self.detector)
+        self._init_isolation(values)
         self.inputs = StreamMonitor(INPUTS, float(values["health.input_timeout"]), start=time.monotonic())
         dt_ns = round(cfg.sample_period * 1e9)
         self._lockstep = values["clock_mode"] == "lockstep"
@@ -179,11 +184,13 @@ class ObserverNode(Node):
 
     def _check(self, values: Mapping[str, Any]) -> None:
         build_config(values)  # cross-parameter checks (ranges min < max, ...) name the parameter
+        IsolationConfig.from_params(values)
 
     def _on_change(self, values: Mapping[str, Any]) -> None:
         cfg, dcfg = build_config(values)
         self.observer.set_config(cfg)
         self.detector.set_config(dcfg)
+        self.isolator.set_config(IsolationConfig.from_params(values))
         self.sync.timeout = float(values["sample_timeout"])
         self.inputs.timeout = float(values["health.input_timeout"])
         self.destroy_timer(self._poll_timer)
@@ -225,12 +232,13 @@ class ObserverNode(Node):
                 if cached is not None:
                     self._republished += 1
                     self._send(cached)
+                    self._resend_isolation(a.stamp_ns)
             else:
                 self._process(a)
 
     def _process(self, a: Process) -> None:
         sup = self.supervisor
-        out = sup.process(a.y, a.valid, a.voltage, a.initialise)
+        out, iso = self.fdi.process(a.y, a.valid, a.voltage, a.initialise)
         self._failures, self._init_skipped, self._last_failure = sup.failures, sup.init_skipped, sup.last_failure
         if out.failure is not None:
             self.get_logger().error(
@@ -251,6 +259,8 @@ class ObserverNode(Node):
         while len(self._cache) > CACHE:
             self._cache.popitem(last=False)
         self._send(msgs)
+        if iso is not None:
+            self._publish_isolation(a.stamp_ns, iso)
 
     def _messages(
         self, stamp_ns: int, est: Estimate, flag: bool, usable: bool = True
@@ -368,8 +378,94 @@ class ObserverNode(Node):
         status.values.append(matched_subscriptions(self))
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [status]
+        arr.status = [status, self._isolation_status()]
         self._pub_diag.publish(arr)
+
+    # ---- sensor-fault isolation (eha_observer.isolation) --------------------------------------------
+    def _init_isolation(self, values: Mapping[str, Any]) -> None:
+        self.isolator = SensorIsolator(IsolationConfig.from_params(values))
+        self.fdi = IsolatingObserver(self.supervisor, self.isolator)
+        self._iso_cache: OrderedDict[int, JointState] = OrderedDict()
+        self._isolated_names: str | None = None  # last value on ISOLATED_SENSORS (None: nothing sent yet)
+        self._isolated_since: dict[str, float] = {}  # sensor -> sample time s of its isolation
+        self._pub_isolation = self.create_publisher(JointState, topics.ISOLATION, topics.RELIABLE_QOS)
+        self._pub_isolated = self.create_publisher(String, topics.ISOLATED_SENSORS, topics.LATCHED_QOS)
+
+    def _publish_isolation(self, stamp_ns: int, iso: IsolationOutput) -> None:
+        """ISOLATION every sample (cached for re-publishing) and ISOLATED_SENSORS when the set changes."""
+        m = JointState()
+        m.header.stamp = _stamp(stamp_ns)
+        m.name = list(topics.ISOLATION_NAMES)
+        m.position = [1.0 if b else 0.0 for b in iso.isolated]
+        m.velocity = [float(v) for v in iso.residual]
+        m.effort = [float(v) for v in iso.statistic]
+        self._iso_cache[stamp_ns] = m
+        while len(self._iso_cache) > CACHE:
+            self._iso_cache.popitem(last=False)
+        self._pub_isolation.publish(m)
+        names = ",".join(iso.names)
+        for n in iso.names:
+            self._isolated_since.setdefault(n, stamp_ns / 1e9)
+        for n in list(self._isolated_since):
+            if n not in iso.names:
+                del self._isolated_since[n]
+        if names != self._isolated_names:
+            self._isolated_names = names
+            self._pub_isolated.publish(String(data=names))
+            if iso.newly:
+                self.get_logger().error(
+                    f"sensor(s) {', '.join(topics.ISOLATION_NAMES[r] for r in iso.newly)} isolated at "
+                    f"t = {stamp_ns / 1e9:.3f} s; the observer ignores them from the next sample on"
+                )
+
+    def _resend_isolation(self, stamp_ns: int) -> None:
+        cached = self._iso_cache.get(stamp_ns)
+        if cached is not None:
+            self._pub_isolation.publish(cached)
+
+    def isolation_diagnostics(self) -> tuple[bytes, str, dict[str, str]]:
+        """(level, message, key/values) of the isolation: per sensor isolated, why, residual, statistic, threshold."""
+        iso = self.fdi.last
+        cfg = self.isolator.config
+        kappa = self.detector.config.kappa
+        values: dict[str, str] = {
+            "enabled": str(cfg.enabled).lower(),
+            "isolated_sensors": ",".join(iso.names) if iso is not None else "",
+            "bank_member_failures": str(self.isolator.member_failures),
+        }
+        for i, name in enumerate(topics.ISOLATION_NAMES):
+            unit = "m" if i == 0 else "sigma"
+            values[f"{name}.isolated"] = str(bool(iso.isolated[i])).lower() if iso is not None else "false"
+            values[f"{name}.reason"] = REASON_NAMES[int(iso.reason[i])] if iso is not None else ""
+            values[f"{name}.residual [{unit}]"] = f"{iso.residual[i]:.4g}" if iso is not None else "nan"
+            values[f"{name}.statistic / threshold"] = f"{iso.statistic[i]:.4g}" if iso is not None else "nan"
+            values[f"{name}.threshold"] = (
+                f"kappa = {kappa:g} m"
+                if i == 0
+                else f"h = {cfg.mean_threshold:g} (mean), {cfg.variance_threshold:g} (variance)"
+            )
+            if name in self._isolated_since:
+                values[f"{name}.isolated_since [s]"] = f"{self._isolated_since[name]:.3f}"
+        if iso is not None and iso.isolated.any():
+            what = ", ".join(
+                f"{n} ({REASON_NAMES[int(iso.reason[i])]})"
+                for i, n in enumerate(topics.ISOLATION_NAMES)
+                if iso.isolated[i]
+            )
+            return DiagnosticStatus.ERROR, f"sensor fault isolated: {what}", values
+        if iso is None:
+            return DiagnosticStatus.WARN, "waiting for sensor samples", values
+        return DiagnosticStatus.OK, "no sensor isolated", values
+
+    def _isolation_status(self) -> DiagnosticStatus:
+        level, message, values = self.isolation_diagnostics()
+        st = DiagnosticStatus()
+        st.level = level
+        st.name = f"{self.get_name()}: sensor-fault isolation (bank of EKBUIOs, GOS)"
+        st.hardware_id = HARDWARE_ID
+        st.message = message
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        return st
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -13,6 +13,10 @@ Figures (us = microseconds of wall time per 1 ms sample):
     numpy_us_per_step    eha_observer.reference (numpy, Python loop) per sample on the baseline slice
     speedup_vs_numpy     numpy mean / compiled mean, both on the baseline slice, measured in this run
     sweep                detector.sweep cost for 10 and 1000 thresholds (it should hardly grow)
+    bank_us_per_step     the sensor-isolation bank (eha_observer.isolation.SensorIsolator.step: three EKBUIOs
+                         each blind to one pressure sensor in one compiled call, CUSUM tests, GOS decision)
+                         per sample, after the main observer's step; target <= 100 us (mean)
+    observer_with_bank_us_per_step   main observer (SupervisedObserver.process) + bank per sample
 and the run's estimation figures (max |d^s| before the fault, detection delay, pressure RMS, mean NIS).
 """
 
@@ -23,6 +27,7 @@ import time
 from typing import Any
 
 TARGET_US_PER_STEP = 50.0
+TARGET_BANK_US_PER_STEP = 100.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,6 +136,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     compiled_slice = steps[: nb - 1]
     speedup = float(np.mean(ref_us) / np.mean(compiled_slice))
 
+    bank_us, total_us, wrong = _time_bank(cfg, params, Y, U, valid)
+
     kappas_small = np.linspace(0.005, 0.1, 10)
     kappas_large = np.linspace(0.005, 0.1, 1000)
     onset = round(onset_t / cfg.sample_period)
@@ -161,6 +168,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "seconds": (nb - 1) * cfg.sample_period,
             "max_abs_d_difference_m": float(np.max(np.abs(ref_d - d[1:nb]))),
         },
+        "bank_us_per_step": _stats(bank_us),
+        "observer_with_bank_us_per_step": _stats(total_us),
+        "bank_pressure_isolations": wrong,
         "sweep_ms": {"kappas_10": round(sweep_small, 3), "kappas_1000": round(sweep_large, 3)},
         "estimation": {
             "max_abs_d_before_fault_m": float(np.max(np.abs(d[:onset]))),
@@ -172,6 +182,45 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "mean_nis_before_fault": round(float(np.nanmean(nis[1:onset])), 4),
         },
         "wall_s": {"simulation": round(wall_sim, 2), "batch": round(wall_batch, 3)},
-        "targets": {"us_per_step_mean": TARGET_US_PER_STEP},
-        "met": {"us_per_step_mean": mean_us <= TARGET_US_PER_STEP},
+        "targets": {"us_per_step_mean": TARGET_US_PER_STEP, "bank_us_per_step_mean": TARGET_BANK_US_PER_STEP},
+        "met": {
+            "us_per_step_mean": mean_us <= TARGET_US_PER_STEP,
+            "bank_us_per_step_mean": float(np.mean(bank_us)) <= TARGET_BANK_US_PER_STEP,
+        },
     }
+
+
+def _time_bank(cfg: Any, params: Any, Y: Any, U: Any, valid: Any) -> tuple[Any, Any, int]:
+    """Per-sample wall time (us) of the isolation bank and of main observer + bank, samples 1..n-1, and the
+    number of pressure sensors the bank isolated on this run (0 expected: the bench's fault is on the position)."""
+    import numpy as np
+
+    from eha_observer.detector import FaultDetector
+    from eha_observer.ekbuio import Ekbuio
+    from eha_observer.isolation import IsolationConfig, SensorIsolator
+    from eha_observer.supervisor import SupervisedObserver
+
+    def build() -> tuple[SupervisedObserver, SensorIsolator]:
+        return SupervisedObserver(Ekbuio(cfg, params), FaultDetector()), SensorIsolator(IsolationConfig())
+
+    sup, iso = build()
+    for k in range(40):  # compile or load the bank's kernels before timing
+        o = sup.process(Y[k], valid[k], float(U[k]))
+        if o.estimate is not None:
+            iso.step(sup.observer, o.estimate, o.flag, Y[k], valid[k], float(U[k]), sup.detector.config.kappa)
+    sup, iso = build()
+    n = Y.shape[0]
+    bank_us = np.empty(n)
+    total_us = np.empty(n)
+    kappa = sup.detector.config.kappa
+    for k in range(n):
+        y, v, u = Y[k], valid[k], float(U[k])
+        t0 = time.perf_counter_ns()
+        o = sup.process(y, v & ~iso.ignored if iso.any_ignored else v, u)
+        t1 = time.perf_counter_ns()
+        if o.estimate is not None:
+            iso.step(sup.observer, o.estimate, o.flag, y, v, u, kappa)
+        t2 = time.perf_counter_ns()
+        bank_us[k] = (t2 - t1) / 1e3
+        total_us[k] = (t2 - t0) / 1e3
+    return bank_us[1:], total_us[1:], int(np.count_nonzero(iso.ignored))

@@ -95,6 +95,8 @@ def expected_topics() -> tuple[str, ...]:
         topics.ESTIMATE_PRESSURES,
         topics.FAULT_ESTIMATE,
         topics.FAULT_FLAG,
+        topics.ISOLATION,
+        topics.ISOLATED_SENSORS,
         topics.FEEDBACK,
         topics.FEEDBACK_SOURCE,
         topics.CONTROLLER_SIGNALS,

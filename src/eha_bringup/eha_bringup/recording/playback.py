@@ -51,6 +51,7 @@ _CONTRACT: dict[str, QosInfo] = {
     topics.CLOCK: QosInfo("best_effort", "volatile", "keep_last", 1),
     topics.FAULT_FLAG: QosInfo("reliable", "transient_local", "keep_last", 1),
     topics.FEEDBACK_SOURCE: QosInfo("reliable", "transient_local", "keep_last", 1),
+    topics.ISOLATED_SENSORS: QosInfo("reliable", "transient_local", "keep_last", 1),
 }
 _RELIABLE = QosInfo("reliable", "volatile", "keep_last", 100)
 

@@ -19,7 +19,7 @@ import yaml
 
 from eha_bringup.bag import cdr
 from eha_bringup.bag.reader import BagDataError, open_bag
-from eha_bringup.results.metrics import RunMetrics, RunSeries, compute_metrics
+from eha_bringup.results.metrics import RunMetrics, RunSeries, compute_metrics, fault_windows_from_params
 from eha_bringup.results.plots import LabelledRun, plot_comparison, plot_kappa_sweep
 from eha_common import topics
 _TRUTH_X = topics.TRUTH_NAMES.index("piston_position")
@@ -75,6 +75,7 @@ def read_run(bag: Path) -> RunRecord:
             topics.FAULT_ESTIMATE,
             topics.COMMAND,
             topics.CONTROLLER_SIGNALS,
+            topics.ISOLATION,
         ]
         raw = b.read_raw(want)
         missing = [t for t in (topics.TRUTH, topics.COMMAND) if t not in raw or len(raw[t]) == 0]
@@ -97,6 +98,11 @@ def read_run(bag: Path) -> RunRecord:
         flag = col(topics.FAULT_ESTIMATE, "position", "fault_flag")
         command = col(topics.COMMAND, "effort", topics.PUMP_MOTOR)
         reference = col(topics.CONTROLLER_SIGNALS, "position", "reference")
+        isolated = (
+            np.column_stack([col(topics.ISOLATION, "position", n) for n in topics.ISOLATION_NAMES]) > 0.5
+            if topics.ISOLATION in raw
+            else None
+        )
         notes = list(b.notes) + metadata_mismatches(bag, {t: info.count for t, info in b.topics.items()})
     params = yaml.safe_load(custom.get("eha.params", "")) or {}
     kappa = params.get("observer", {}).get("detector.kappa")
@@ -117,6 +123,8 @@ def read_run(bag: Path) -> RunRecord:
         command=np.nan_to_num(command, nan=0.0),
         injected_fault=truth[:, _TRUTH_FAULT],
         stroke=stroke,
+        isolated=isolated,
+        fault_windows=_fault_windows(params.get("plant_sim", {}), notes),
     )
     return RunRecord(
         bag=bag,
@@ -128,6 +136,17 @@ def read_run(bag: Path) -> RunRecord:
         series=series,
         notes=tuple(notes),
     )
+
+
+def _fault_windows(plant_values: Mapping[str, Any], notes: list[str]) -> tuple[tuple[str, float, float], ...]:
+    """The injected faults' (sensor, start, end) from the run's recorded plant parameters (isolation metrics)."""
+    from eha_plant_sim.errors import FaultSpecError
+
+    try:
+        return fault_windows_from_params(plant_values)
+    except FaultSpecError as exc:
+        notes.append(f"fault parameters in the bag metadata are unreadable ({exc}): isolation figures without them")
+        return ()
 
 
 def metadata_mismatches(bag: Path, counts: Mapping[str, int]) -> list[str]:
