@@ -36,10 +36,10 @@ observer:
       release_persistence: 1      # samples
     isolation:                    # docs/observer.md "Sensor-fault isolation" (bank of EKBUIOs, GOS)
       enabled: true               #          bank of three EKBUIOs, each blind to one pressure sensor
-      mean_shift: 2.0             # sigma    CUSUM reference shift delta of the normalised residual
+      mean_shift: 1.0             # sigma    CUSUM reference shift delta of the normalised residual
       mean_threshold: 20.0        #          CUSUM threshold h (log-likelihood ratio)
-      variance_ratio: 0.1         #          variance of a frozen / attenuated output over the healthy one
-      variance_threshold: 30.0    #          variance-collapse CUSUM threshold (log-likelihood ratio)
+      variance_ratio: 0.25        #          variance of a frozen / attenuated output over the healthy one
+      variance_threshold: 25.0    #          variance-collapse CUSUM threshold (log-likelihood ratio)
       dropout_samples: 20         # samples  no usable reading this long: the sensor is isolated
     health:                       # docs/safety.md
       max_covariance_trace: 100.0 #          normalised trace of P above this (or non-finite): reset from the measurements

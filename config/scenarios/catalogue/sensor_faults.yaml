@@ -40,7 +40,7 @@ scenario:
         faults:
           names: [ph, pos]
           ph: {kind: gain, sensor: p_head, start: 10.0, value: 0.5}
-          pos: {kind: step, sensor: position, start: 14.0, value: 0.1}
+          pos: {kind: step, sensor: position, start: 12.0, value: 0.1}
 ftc_switch:
   ros__parameters:
     enabled: true

@@ -1,5 +1,8 @@
 """`eha faults`: a shortened catalogue (8 s, onset at 5 s) in-process meets every bound and writes its table
-between the markers; the judge fails a run that does not (so the bounds can fail)."""
+between the markers; the judge fails a run that does not (so the bounds can fail). The catalogue's pressure rows
+show every pressure-sensor fault (gain 0.5, step +5 bar, stuck, drift, dropout; each sensor) isolated to the
+right sensor (within 100 ms, drift within 1 s), no wrong isolation, no position flag, position estimate error
+<= 5 mm; and the position fault after a pressure fault flagged within 20 ms."""
 
 from __future__ import annotations
 
@@ -12,7 +15,14 @@ import pytest
 
 from eha_bringup.cli import main as eha_main
 from eha_bringup.commands.faults import MARKER, default_doc
-from eha_bringup.results.fault_catalogue import MAX_ERROR_AFTER_M, judge, load_catalogue
+from eha_bringup.results.fault_catalogue import (
+    MAX_ERROR_AFTER_M,
+    MAX_ESTIMATE_ERROR_M,
+    MAX_ISOLATION_DELAY_S,
+    PRESSURE_SENSORS,
+    judge,
+    load_catalogue,
+)
 from eha_bringup.results.metrics import RunSeries
 
 KINDS = ("step", "ramp", "sine", "gain", "stuck", "dropout", "noise", "nonfinite")
@@ -22,9 +32,13 @@ def test_catalogue_covers_every_fault_kind_of_the_injector() -> None:
     from eha_plant_sim.faults import FAULT_KINDS
 
     sc = load_catalogue()
-    kinds = [sc.node_params(v)["plant_sim"].get("faults.f.kind") for v in sc.variant_names()]
-    assert set(FAULT_KINDS) == set(KINDS) <= set(kinds)
-    assert kinds.count("gain") == 2 and sc.variant_names()[0] == "none"  # gain 0 and 0.7; a fault-free reference
+    params = [sc.node_params(v)["plant_sim"] for v in sc.variant_names()]
+    on_position = [p.get("faults.f.kind") for p in params if p.get("faults.f.sensor", "position") == "position"]
+    assert set(FAULT_KINDS) == set(KINDS) <= set(on_position)
+    assert on_position.count("gain") == 2 and sc.variant_names()[0] == "none"  # gain 0 and 0.7; a fault-free reference
+    for sensor in PRESSURE_SENSORS:  # the five kinds of the issue on every pressure sensor
+        kinds = {p.get("faults.f.kind") for p in params if p.get("faults.f.sensor") == sensor}
+        assert kinds == {"gain", "step", "stuck", "ramp", "dropout"}, sensor
 
 
 def test_shortened_catalogue_meets_the_bounds_and_writes_the_table(
@@ -39,10 +53,22 @@ def test_shortened_catalogue_meets_the_bounds_and_writes_the_table(
     out = capsys.readouterr()
     assert rc == 0, out.out + out.err
     rows = {r["variant"]: r for r in json.loads((tmp_path / "r.json").read_text())}
-    assert len(rows) == 10 and all(r["ok"] for r in rows.values()), [r["why"] for r in rows.values() if not r["ok"]]
+    assert len(rows) == len(load_catalogue().variant_names()) == 26
+    assert all(r["ok"] for r in rows.values()), [r["why"] for r in rows.values() if not r["ok"]]
     for name, r in rows.items():
-        assert r["false_alarms"] == 0 and r["switches_before_onset"] == 0
+        assert r["false_alarms"] == 0 and r["switches_before_onset"] == 0 and r["wrong_isolations"] == 0
+        if r["sensor"] in PRESSURE_SENSORS:
+            bound = 1.0 if name.endswith("_drift") else MAX_ISOLATION_DELAY_S
+            assert r["isolated_sensor"] == r["sensor"] and 0.0 <= r["isolation_delay_s"] <= bound, r
+            assert r["estimate_error_max_after_m"] <= MAX_ESTIMATE_ERROR_M
+            if name == "p_head_gain_then_position_step":  # the position fault 2 s later: flagged, switched
+                assert r["onset_s"] == pytest.approx(7.0, abs=2e-3) and r["flag_delay_s"] <= 0.02
+                assert r["switch_delay_s"] <= 0.02
+            else:
+                assert r["flag_delay_s"] is None and r["detected_by"] == "-"  # no position flag, no switch
+            continue
         if name == "none":
+            assert r["isolated_sensor"] is None
             assert r["onset_s"] is None and r["detected_by"] == "-"
             continue
         assert 5.0 <= r["onset_s"] <= 5.002 and r["switch_delay_s"] is not None and r["switch_delay_s"] <= 1.0

@@ -71,10 +71,10 @@ class IsolationConfig:
     """
 
     enabled: bool = True
-    mean_shift: float = 2.0
+    mean_shift: float = 1.0
     mean_threshold: float = 20.0
-    variance_ratio: float = 0.1
-    variance_threshold: float = 30.0
+    variance_ratio: float = 0.25
+    variance_threshold: float = 25.0
     dropout_samples: int = 20
 
     def __post_init__(self) -> None:

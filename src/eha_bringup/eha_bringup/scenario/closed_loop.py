@@ -51,6 +51,7 @@ class LoopLog:
     wall_time_s: float
     isolated: npt.NDArray[np.bool_] | None = None  # (n, 4) sensors isolated [position, P1, Ph, Pr]
     fault_windows: tuple[tuple[str, float, float], ...] = ()  # (sensor, start s, end s) of every injected fault
+    isolation_statistic: FloatArray | None = None  # (n, 4) isolation test statistic / threshold (>= 1: alarm)
 
     def series(self) -> RunSeries:
         return RunSeries(
@@ -128,6 +129,7 @@ class ClosedLoop:
         reference = np.empty(n)
         command = np.empty(n)
         isolated = np.zeros((n, 4), dtype=bool)
+        iso_stat = np.full((n, 4), np.nan)
         source: list[str] = []
         u_prev = 0.0
         start = time.perf_counter()
@@ -146,6 +148,7 @@ class ClosedLoop:
                 flag[k] = o.flag
             if iso is not None:
                 isolated[k] = iso.isolated
+                iso_stat[k] = iso.statistic
             usable = e is not None and o.estimate_usable
             sel = sw.select(
                 s.position if s.valid[0] else None,
@@ -180,6 +183,7 @@ class ClosedLoop:
             wall,
             isolated,
             tuple((f.sensor, f.start, f.end) for f in plant.faults),
+            iso_stat,
         )
 
 

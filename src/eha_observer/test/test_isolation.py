@@ -1,0 +1,196 @@
+"""Sensor-fault isolation core (eha_observer.bank, eha_observer.isolation) without ROS.
+
+- the CUSUM recursions equal a plain-Python transcription of the formulas (docstring of eha_observer.bank);
+- the GOS decision by hand on built statistics (signature, consistency, ambiguity, isolated rows);
+- a bank member is the EKBUIO without its row, bit for bit (an Ekbuio stepped with that row missing);
+- on the closed-loop test bench with seeded noise: a pressure fault is isolated to its sensor, the main observer
+  then carries the member's state and afterwards equals an EKBUIO that never had that row;
+- configuration errors name the parameter.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from eha_observer import bank
+from eha_observer.config import load_params
+from eha_observer.detector import FaultDetector
+from eha_observer.ekbuio import make_observer
+from eha_observer.errors import ObserverConfigError
+from eha_observer.isolation import MEMBER_ROWS, IsolatingObserver, IsolationConfig, SensorIsolator
+from eha_observer.supervisor import SupervisedObserver
+from eha_observer.testbench import simulate
+from eha_plant_sim.faults import GainFault, StuckFault
+
+
+def _reference_cusum(z: np.ndarray, delta: float, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    gp = gn = gv = 0.0
+    prev = math.nan
+    out = np.zeros((z.size, 3))
+    for k, zk in enumerate(z):
+        if math.isfinite(zk):
+            gp = max(0.0, gp + delta * zk - delta**2 / 2)
+            gn = max(0.0, gn - delta * zk - delta**2 / 2)
+            if math.isfinite(prev):
+                e2 = (zk - prev) ** 2 / 2
+                gv = max(0.0, gv - math.log(lam) / 2 - e2 * (1 / lam - 1) / 2)
+            prev = zk
+        out[k] = gp, gn, gv
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+def test_cusum_recursions_match_the_formulas() -> None:
+    rng = np.random.default_rng(3)
+    n = 400
+    z = rng.standard_normal((n, 3, 4))
+    z[100:150, 1, 2] += 2.5  # a mean shift on one stream
+    z[200:260, 2, 3] = 0.7  # a frozen stream
+    z[300, 0, 1] = np.nan  # a missing sample
+    gp, gn, gv = (np.zeros((3, 4)) for _ in range(3))
+    zprev = np.full((3, 4), np.nan)
+    got = np.zeros((n, 3, 4, 3))
+    for k in range(n):
+        bank.cusum_update(z[k], zprev, gp, gn, gv, 2.0, math.log(0.1), 10.0)
+        got[k, ..., 0], got[k, ..., 1], got[k, ..., 2] = gp, gn, gv
+    for i in range(3):
+        for c in range(1, 4):
+            ref = _reference_cusum(z[:, i, c], 2.0, 0.1)
+            for j in range(3):
+                np.testing.assert_allclose(got[:, i, c, j], ref[j], rtol=1e-12, atol=1e-12)
+    assert np.all(got[:, :, 0] == 0.0)  # the position row is not tested here (d^s is)
+    assert got[149, 1, 2, 0] > 20.0 and got[259, 2, 3, 2] > 30.0  # both faults exceed the default thresholds
+
+
+def _stats(alarms: dict[tuple[int, int], str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    gp, gn, gv = (np.zeros((3, 4)) for _ in range(3))
+    for (i, c), kind in alarms.items():
+        {"+": gp, "-": gn, "v": gv}[kind][i, c] = 100.0
+    return gp, gn, gv
+
+
+ROWS = np.array(MEMBER_ROWS, dtype=np.int64)
+NONE = np.zeros(4, dtype=np.bool_)
+
+
+def test_decision_follows_the_gos_signature() -> None:
+    # Fault on Ph (row 2, member 1): every member sees row 2, member 1 is consistent.
+    sig = {(0, 2): "+", (1, 2): "+", (2, 2): "+"}
+    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (2, bank.REASON_MEAN)
+    # A frozen P1 (variance test only).
+    sig = {(0, 1): "v", (1, 1): "v", (2, 1): "v"}
+    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (1, bank.REASON_VARIANCE)
+    # Member blind to Ph also alarms on Pr: not consistent -> no isolation (maybe a fault it cannot explain).
+    sig = {(0, 2): "+", (1, 2): "+", (2, 2): "+", (1, 3): "-"}
+    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (-1, 0)
+    # Only the blind member sees it: not the GOS signature (the others use the sensor and must see it too).
+    sig = {(1, 2): "+"}
+    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (-1, 0)
+    # Two sensors meeting the signature at once: ambiguous, wait.
+    sig = {(i, c): "+" for i in range(3) for c in (1, 2)}
+    sig.pop((0, 2))
+    sig.pop((1, 1))
+    gp, gn, gv = _stats(sig)
+    gp[0, 2] = gp[1, 1] = 0.0
+    assert bank.decide(gp, gn, gv, 20.0, 30.0, ROWS, NONE) == (-1, 0)
+    # P1 already isolated: a Ph fault is decided among the rest (member 0's alarms are ignored).
+    iso = np.array([False, True, False, False])
+    sig = {(1, 2): "+", (2, 2): "+", (0, 2): "+", (1, 1): "+"}
+    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, iso) == (2, bank.REASON_MEAN)
+    # Below the thresholds nothing happens.
+    gp, gn, gv = _stats({(0, 2): "+", (1, 2): "+", (2, 2): "+"})
+    assert bank.decide(gp * 0.19, gn, gv, 20.0, 30.0, ROWS, NONE) == (-1, 0)
+
+
+@pytest.fixture(scope="module")
+def bench_run():  # type: ignore[no-untyped-def]
+    """6 s of the closed-loop test bench (sine, seeded noise), healthy sensors."""
+    return simulate("sine", 6.0, [], seed=5, feedback="truth")
+
+
+@pytest.mark.parametrize("row", MEMBER_ROWS)
+def test_a_bank_member_is_the_ekbuio_without_its_row(bench_run, row: int) -> None:  # type: ignore[no-untyped-def]
+    sim = bench_run
+    Y, U, V = sim.measured, sim.u_prev, sim.valid
+    ref = make_observer()
+    main = make_observer(ref.config, ref.params)
+    iso = SensorIsolator()
+    kappa = FaultDetector().config.kappa
+    for k in range(3000):
+        e = main.step(Y[k], V[k], float(U[k]))
+        iso.step(main, e, False, Y[k], V[k], float(U[k]), kappa)
+        v = V[k].copy()
+        v[row] = False
+        r = ref.step(Y[k], v, float(U[k])) if k else ref.initialize(Y[k], V[k])
+        member = MEMBER_ROWS.index(row)
+        np.testing.assert_array_equal(iso._Xb[member], r.state)
+    assert not iso.ignored.any()
+
+
+def _isolate_run(faults, seed: int):  # type: ignore[no-untyped-def]
+    sim = simulate("sine", 4.0, faults, seed=seed, feedback="truth")
+    obs = make_observer()
+    fdi = IsolatingObserver(SupervisedObserver(obs, FaultDetector()), SensorIsolator())
+    rows = []
+    for k in range(sim.measured.shape[0]):
+        out, res = fdi.process(sim.measured[k], sim.valid[k], float(sim.u_prev[k]))
+        assert res is not None and out.estimate is not None
+        rows.append((out.estimate.state.copy(), res.isolated.copy(), res.newly))
+    return sim, fdi, rows
+
+
+@pytest.mark.parametrize(("sensor", "row"), [("p1", 1), ("p_head", 2), ("p_rod", 3)], ids=["p1", "p_head", "p_rod"])
+def test_a_stuck_pressure_sensor_is_isolated_and_the_observer_reconfigured(sensor: str, row: int) -> None:
+    onset = 3.0
+    sim, fdi, rows = _isolate_run([StuckFault(name="f", sensor=sensor, start=onset)], seed=7)
+    t = np.arange(len(rows)) * 1e-3
+    isolated = np.array([r[1] for r in rows])
+    first = int(np.flatnonzero(isolated[:, row])[0])
+    assert onset <= t[first] <= onset + 0.1, t[first]
+    assert not isolated[:first].any() and not np.delete(isolated, row, axis=1).any()  # nothing else, ever
+    assert rows[first][2] == (row,)
+    assert fdi.isolator.ignored.tolist() == [r == row for r in range(4)]
+    # From the next sample on the main observer equals an EKBUIO that starts from the member's state at the
+    # isolation and never gets the row: the reconfiguration is "adopt the blind member, drop the row".
+    ref = blind_observer_at(sim, first, row)
+    for k in range(first + 1, len(rows)):
+        v = sim.valid[k].copy()
+        v[row] = False
+        e = ref.step(sim.measured[k], v, float(sim.u_prev[k]))
+        np.testing.assert_array_equal(e.state, rows[k][0])
+    err = np.abs(np.array([r[0][1] for r in rows]) - sim.truth[:, 1])
+    assert err[first:].max() <= 0.005
+
+
+def blind_observer_at(sim, k_iso: int, row: int):  # type: ignore[no-untyped-def]
+    """An independent EKBUIO that never had the row, stepped to sample k_iso (the blind member's state)."""
+    ref = make_observer()
+    for k in range(k_iso + 1):
+        v = sim.valid[k].copy()
+        v[row] = False
+        if k == 0:
+            ref.initialize(sim.measured[0], sim.valid[0])
+        else:
+            ref.step(sim.measured[k], v, float(sim.u_prev[k]))
+    return ref
+
+
+def test_gain_fault_on_head_pressure_is_isolated_by_the_mean_test() -> None:
+    _sim, fdi, rows = _isolate_run([GainFault(name="f", sensor="p_head", start=3.0, value=0.5)], seed=8)
+    isolated = np.array([r[1] for r in rows])
+    k = int(np.flatnonzero(isolated[:, 2])[0])
+    assert 3000 <= k <= 3100 and fdi.last is not None
+    assert fdi.last.reason[2] == bank.REASON_MEAN and fdi.last.names == ("p_head",)
+
+
+def test_configuration_errors_name_the_parameter() -> None:
+    with pytest.raises(ObserverConfigError, match=r"isolation\.variance_ratio"):
+        IsolationConfig(variance_ratio=1.0)
+    with pytest.raises(ObserverConfigError, match=r"isolation\.dropout_samples"):
+        IsolationConfig(dropout_samples=0)
+    with pytest.raises(ObserverConfigError, match=r"isolation\.mean_threshold"):
+        IsolationConfig(mean_threshold=-1.0)
+    cfg = IsolationConfig.from_params(load_params())
+    assert cfg == IsolationConfig()  # config/observer.yaml holds the documented defaults
