@@ -227,27 +227,28 @@ class SensorIsolator:
                 if status.any():  # a member failed: it restarts from the main observer's state
                     self.member_failures += int(np.count_nonzero(status))
                     X0, P0 = observer.scaled_state()
-                    for i in np.flatnonzero(status):
-                        self._Xb[i], self._Psb[i] = X0, P0
-                        self._gp[i] = self._gn[i] = self._gv[i] = 0.0
-                        self._zprev[i] = np.nan
-                        z[i] = np.nan
+                    for failed in np.flatnonzero(status):
+                        self._Xb[failed], self._Psb[failed] = X0, P0
+                        self._gp[failed] = self._gn[failed] = self._gv[failed] = 0.0
+                        self._zprev[failed] = np.nan
+                        z[failed] = np.nan
                 self._z = z
                 lam = cfg.variance_ratio
                 bank.cusum_update(
                     z, self._zprev, self._gp, self._gn, self._gv, cfg.mean_shift, math.log(lam), 1.0 / lam
                 )
             self._nodata = np.where(used, 0, self._nodata + 1)
-            row, why = bank.decide(
+            found, found_why = bank.decide(
                 self._gp, self._gn, self._gv, cfg.mean_threshold, cfg.variance_threshold, self._rows, self._latched
             )
-            candidates: list[tuple[int, int]] = [] if row < 0 else [(row, why)]
-            for r in MEMBER_ROWS:
-                if not self._latched[r] and self._nodata[r] >= cfg.dropout_samples and r != row:
-                    candidates.append((r, bank.REASON_NO_DATA))
-            for r, why in candidates:
-                self._isolate(observer, r, why, est.k)
-                newly.append(r)
+            row = int(found)
+            candidates: list[tuple[int, int]] = [] if row < 0 else [(row, int(found_why))]
+            for c in MEMBER_ROWS:
+                if not self._latched[c] and self._nodata[c] >= cfg.dropout_samples and c != row:
+                    candidates.append((c, bank.REASON_NO_DATA))
+            for c, why in candidates:
+                self._isolate(observer, c, why, est.k)
+                newly.append(c)
             for i, r in enumerate(MEMBER_ROWS):
                 residual[r] = self._z[i, r]
                 statistic[r] = max(
