@@ -42,6 +42,7 @@ def private_domain(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(1800)  # ~1 min on an idle machine; a lockstep graph crawls when the cores are shared
 def test_graph_isolation_equals_inprocess(tmp_path: Path) -> None:
     path = tmp_path / "iso.yaml"
     path.write_text(SCENARIO)

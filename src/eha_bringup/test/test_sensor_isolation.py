@@ -66,6 +66,7 @@ def test_a_position_fault_after_a_pressure_fault_is_flagged_and_tolerated(catalo
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # ~2 min on an idle 2-core machine; much longer when the cores are shared
 def test_ten_fault_free_runs_raise_no_alarm_and_isolate_nothing(catalogue) -> None:  # type: ignore[no-untyped-def]
     worst = np.zeros(4)
     for seed in range(1, 11):
