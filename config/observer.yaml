@@ -38,6 +38,8 @@ observer:
       enabled: true               #          bank of three EKBUIOs, each blind to one pressure sensor
       mean_shift: 1.0             # sigma    CUSUM reference shift delta of the normalised residual
       mean_threshold: 20.0        #          CUSUM threshold h (log-likelihood ratio)
+      residual_clip: 4.0          # sigma    residual clipped to +-4 sigma in the mean CUSUM (robust to a short mismatch)
+      consistency_ratio: 0.5      #          blind member consistent: its other statistics below 0.5 of the thresholds
       variance_ratio: 0.25        #          variance of a frozen / attenuated output over the healthy one
       variance_threshold: 25.0    #          variance-collapse CUSUM threshold (log-likelihood ratio)
       dropout_samples: 20         # samples  no usable reading this long: the sensor is isolated

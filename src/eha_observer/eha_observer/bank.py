@@ -21,16 +21,19 @@ Without a fault every z_{i,c} is N(0, 1) (the filter is consistent: docs/observe
 Residual tests (Page's CUSUM, Basseville & Nikiforov 1993, sec 2.2), per member and pressure row, in
 log-likelihood-ratio units:
 
-    mean shift by +-delta (sigma units), two-sided:
-        g+_k = max(0, g+_{k-1} + delta z_k - delta^2 / 2),  g-_k = max(0, g-_{k-1} - delta z_k - delta^2 / 2)
+    mean shift by +-delta (sigma units), two-sided, on the clipped residual zc_k = min(max(z_k, -c), c):
+        g+_k = max(0, g+_{k-1} + delta zc_k - delta^2 / 2),  g-_k = max(0, g-_{k-1} - delta zc_k - delta^2 / 2)
+    (Huber-type robust CUSUM: one sample adds at most delta c - delta^2/2, so an alarm needs a persistent
+    deviation; a short model mismatch, e.g. one sample predicted with the wrong input, is not a sensor fault)
     variance collapse to lambda (frozen or attenuated output) on the whitened increments e_k = (z_k - z_{k-1})/sqrt 2:
         gv_k = max(0, gv_{k-1} - ln(lambda) / 2 - e_k^2 (1/lambda - 1) / 2)
 
 alarm_{i,c} = g+ > h_mean or g- > h_mean or gv > h_var. A missing row leaves its statistics unchanged.
+A row is consistent when all three statistics are at most `consistency` times their thresholds.
 
 Decision (single fault at a time, GOS): pressure sensor s is isolated at sample k when
     (a) the member blind to s sees the fault: alarm_{s,s} (its prediction of sensor s disagrees),
-    (b) that member is consistent: no alarm_{s,c} on the rows c it uses,
+    (b) that member is consistent on the rows c it uses (statistics <= consistency * thresholds),
     (c) every other member (which uses sensor s) sees it too: alarm_{j,s} for all j != s not isolated,
 and s is the only sensor meeting (a)-(c); or when row s delivered no usable sample for `dropout_samples`
 consecutive samples (dropout, non-finite or implausible readings).
@@ -126,6 +129,7 @@ def cusum_update(
     g_neg: FloatArray,
     g_var: FloatArray,
     delta: float,
+    clip: float,
     log_lambda: float,
     inv_lambda: float,
 ) -> None:
@@ -141,9 +145,10 @@ def cusum_update(
             zi = z[i, c]
             if not math.isfinite(zi):
                 continue
-            a = g_pos[i, c] + delta * zi - half_d2
+            zc = max(min(zi, clip), -clip)
+            a = g_pos[i, c] + delta * zc - half_d2
             g_pos[i, c] = a if a > 0.0 else 0.0
-            b = g_neg[i, c] - delta * zi - half_d2
+            b = g_neg[i, c] - delta * zc - half_d2
             g_neg[i, c] = b if b > 0.0 else 0.0
             zp = z_prev[i, c]
             if math.isfinite(zp):
@@ -160,13 +165,17 @@ def decide(
     g_var: FloatArray,
     h_mean: float,
     h_var: float,
+    consistency: float,
     member_row: IntArray,
     isolated: np.ndarray,
 ) -> tuple[int, int]:
     """The GOS decision of the module docstring over the pressure rows: (row, reason) or (-1, 0).
 
+    consistency in (0, 1]: the share of the thresholds below which a used row counts as consistent in (b);
     member_row (m,) the row each member is blind to; isolated (4,) rows already isolated (excluded).
     """
+    hm_b = consistency * h_mean
+    hv_b = consistency * h_var
     m = member_row.shape[0]
     found = -1
     why = REASON_NONE
@@ -180,7 +189,7 @@ def decide(
             continue  # (a)
         consistent = True
         for c in range(1, NYM):
-            if c != s and not isolated[c] and (g_pos[i, c] > h_mean or g_neg[i, c] > h_mean or g_var[i, c] > h_var):
+            if c != s and not isolated[c] and (g_pos[i, c] > hm_b or g_neg[i, c] > hm_b or g_var[i, c] > hv_b):
                 consistent = False  # (b)
         if not consistent:
             continue

@@ -155,6 +155,22 @@ SPECS: tuple[ParamSpec, ...] = (
         1e6,
     ),
     ParamSpec(
+        "isolation.residual_clip",
+        "double",
+        "the residual is clipped to +-residual_clip in the mean-shift CUSUM (a short model mismatch is no fault)",
+        "sigma",
+        0.5,
+        100.0,
+    ),
+    ParamSpec(
+        "isolation.consistency_ratio",
+        "double",
+        "the member blind to a sensor is consistent when its other statistics stay below this share of the thresholds",
+        "1",
+        0.01,
+        1.0,
+    ),
+    ParamSpec(
         "isolation.variance_ratio",
         "double",
         "variance of a frozen or attenuated sensor output relative to the healthy one, tested by a CUSUM",

@@ -65,6 +65,9 @@ class IsolationConfig:
     enabled : run the bank (False: no pressure-sensor isolation; the position entry still follows the flag)
     mean_shift : delta of the mean-shift CUSUM, in standard deviations of the residual
     mean_threshold : h of the mean-shift CUSUM (log-likelihood ratio)
+    residual_clip : c, the residual is clipped to [-c, c] sigma in the mean-shift CUSUM (robust CUSUM)
+    consistency_ratio : the blind member is consistent when its other rows' statistics stay below this share
+        of their thresholds (GOS condition (b), stricter than an alarm)
     variance_ratio : lambda of the variance-collapse CUSUM (variance of a frozen / attenuated output over R)
     variance_threshold : h of the variance-collapse CUSUM (log-likelihood ratio)
     dropout_samples : consecutive samples without a usable reading that isolate a sensor
@@ -73,6 +76,8 @@ class IsolationConfig:
     enabled: bool = True
     mean_shift: float = 1.0
     mean_threshold: float = 20.0
+    residual_clip: float = 4.0
+    consistency_ratio: float = 0.5
     variance_ratio: float = 0.25
     variance_threshold: float = 25.0
     dropout_samples: int = 20
@@ -80,7 +85,7 @@ class IsolationConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, (bool, np.bool_)):
             raise ObserverConfigError(f"parameter 'isolation.enabled' = {self.enabled!r} must be a bool")
-        for name in ("mean_shift", "mean_threshold", "variance_threshold"):
+        for name in ("mean_shift", "mean_threshold", "variance_threshold", "residual_clip"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ObserverConfigError(f"parameter 'isolation.{name}' = {value!r} must be finite and > 0")
@@ -88,6 +93,15 @@ class IsolationConfig:
             raise ObserverConfigError(
                 f"parameter 'isolation.variance_ratio' = {self.variance_ratio!r} must be in (0, 1) "
                 "(the variance of a frozen or attenuated output, relative to the healthy one)"
+            )
+        if not (math.isfinite(self.consistency_ratio) and 0.0 < self.consistency_ratio <= 1.0):
+            raise ObserverConfigError(
+                f"parameter 'isolation.consistency_ratio' = {self.consistency_ratio!r} must be in (0, 1]"
+            )
+        if not self.mean_shift < 2.0 * self.residual_clip:
+            raise ObserverConfigError(
+                f"parameters 'isolation.mean_shift' = {self.mean_shift!r} and 'isolation.residual_clip' = "
+                f"{self.residual_clip!r}: need mean_shift < 2 residual_clip, or no clipped residual can raise an alarm"
             )
         d = self.dropout_samples
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
@@ -102,6 +116,8 @@ class IsolationConfig:
             enabled=bool(values["isolation.enabled"]),
             mean_shift=float(values["isolation.mean_shift"]),
             mean_threshold=float(values["isolation.mean_threshold"]),
+            residual_clip=float(values["isolation.residual_clip"]),
+            consistency_ratio=float(values["isolation.consistency_ratio"]),
             variance_ratio=float(values["isolation.variance_ratio"]),
             variance_threshold=float(values["isolation.variance_threshold"]),
             dropout_samples=int(values["isolation.dropout_samples"]),
@@ -235,11 +251,26 @@ class SensorIsolator:
                 self._z = z
                 lam = cfg.variance_ratio
                 bank.cusum_update(
-                    z, self._zprev, self._gp, self._gn, self._gv, cfg.mean_shift, math.log(lam), 1.0 / lam
+                    z,
+                    self._zprev,
+                    self._gp,
+                    self._gn,
+                    self._gv,
+                    cfg.mean_shift,
+                    cfg.residual_clip,
+                    math.log(lam),
+                    1.0 / lam,
                 )
             self._nodata = np.where(used, 0, self._nodata + 1)
             found, found_why = bank.decide(
-                self._gp, self._gn, self._gv, cfg.mean_threshold, cfg.variance_threshold, self._rows, self._latched
+                self._gp,
+                self._gn,
+                self._gv,
+                cfg.mean_threshold,
+                cfg.variance_threshold,
+                cfg.consistency_ratio,
+                self._rows,
+                self._latched,
             )
             row = int(found)
             candidates: list[tuple[int, int]] = [] if row < 0 else [(row, int(found_why))]

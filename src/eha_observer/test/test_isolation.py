@@ -26,14 +26,15 @@ from eha_observer.testbench import simulate
 from eha_plant_sim.faults import GainFault, StuckFault
 
 
-def _reference_cusum(z: np.ndarray, delta: float, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _reference_cusum(z: np.ndarray, delta: float, clip: float, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     gp = gn = gv = 0.0
     prev = math.nan
     out = np.zeros((z.size, 3))
     for k, zk in enumerate(z):
         if math.isfinite(zk):
-            gp = max(0.0, gp + delta * zk - delta**2 / 2)
-            gn = max(0.0, gn - delta * zk - delta**2 / 2)
+            zc = min(max(zk, -clip), clip)
+            gp = max(0.0, gp + delta * zc - delta**2 / 2)
+            gn = max(0.0, gn - delta * zc - delta**2 / 2)
             if math.isfinite(prev):
                 e2 = (zk - prev) ** 2 / 2
                 gv = max(0.0, gv - math.log(lam) / 2 - e2 * (1 / lam - 1) / 2)
@@ -49,15 +50,16 @@ def test_cusum_recursions_match_the_formulas() -> None:
     z[100:150, 1, 2] += 2.5  # a mean shift on one stream
     z[200:260, 2, 3] = 0.7  # a frozen stream
     z[300, 0, 1] = np.nan  # a missing sample
+    z[350, 1, 1] = 40.0  # an outlier: clipped to 4 sigma
     gp, gn, gv = (np.zeros((3, 4)) for _ in range(3))
     zprev = np.full((3, 4), np.nan)
     got = np.zeros((n, 3, 4, 3))
     for k in range(n):
-        bank.cusum_update(z[k], zprev, gp, gn, gv, 2.0, math.log(0.1), 10.0)
+        bank.cusum_update(z[k], zprev, gp, gn, gv, 2.0, 4.0, math.log(0.1), 10.0)
         got[k, ..., 0], got[k, ..., 1], got[k, ..., 2] = gp, gn, gv
     for i in range(3):
         for c in range(1, 4):
-            ref = _reference_cusum(z[:, i, c], 2.0, 0.1)
+            ref = _reference_cusum(z[:, i, c], 2.0, 4.0, 0.1)
             for j in range(3):
                 np.testing.assert_allclose(got[:, i, c, j], ref[j], rtol=1e-12, atol=1e-12)
     assert np.all(got[:, :, 0] == 0.0)  # the position row is not tested here (d^s is)
@@ -78,30 +80,36 @@ NONE = np.zeros(4, dtype=np.bool_)
 def test_decision_follows_the_gos_signature() -> None:
     # Fault on Ph (row 2, member 1): every member sees row 2, member 1 is consistent.
     sig = {(0, 2): "+", (1, 2): "+", (2, 2): "+"}
-    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (2, bank.REASON_MEAN)
+    assert bank.decide(*_stats(sig), 20.0, 30.0, 0.5, ROWS, NONE) == (2, bank.REASON_MEAN)
     # A frozen P1 (variance test only).
     sig = {(0, 1): "v", (1, 1): "v", (2, 1): "v"}
-    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (1, bank.REASON_VARIANCE)
+    assert bank.decide(*_stats(sig), 20.0, 30.0, 0.5, ROWS, NONE) == (1, bank.REASON_VARIANCE)
     # Member blind to Ph also alarms on Pr: not consistent -> no isolation (maybe a fault it cannot explain).
     sig = {(0, 2): "+", (1, 2): "+", (2, 2): "+", (1, 3): "-"}
-    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (-1, 0)
+    assert bank.decide(*_stats(sig), 20.0, 30.0, 0.5, ROWS, NONE) == (-1, 0)
+    # ... also when its Pr statistic is above half the threshold without an alarm (consistency 0.5).
+    gp, gn, gv = _stats({(0, 2): "+", (1, 2): "+", (2, 2): "+"})
+    gn[1, 3] = 11.0
+    assert bank.decide(gp, gn, gv, 20.0, 30.0, 0.5, ROWS, NONE) == (-1, 0)
+    gn[1, 3] = 9.0
+    assert bank.decide(gp, gn, gv, 20.0, 30.0, 0.5, ROWS, NONE) == (2, bank.REASON_MEAN)
     # Only the blind member sees it: not the GOS signature (the others use the sensor and must see it too).
     sig = {(1, 2): "+"}
-    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, NONE) == (-1, 0)
-    # Two sensors meeting the signature at once: ambiguous, wait.
+    assert bank.decide(*_stats(sig), 20.0, 30.0, 0.5, ROWS, NONE) == (-1, 0)
+    # P1 and Ph off in a pattern no single sensor explains ((b) of one contradicts (c) of the other): wait.
     sig = {(i, c): "+" for i in range(3) for c in (1, 2)}
     sig.pop((0, 2))
     sig.pop((1, 1))
     gp, gn, gv = _stats(sig)
     gp[0, 2] = gp[1, 1] = 0.0
-    assert bank.decide(gp, gn, gv, 20.0, 30.0, ROWS, NONE) == (-1, 0)
+    assert bank.decide(gp, gn, gv, 20.0, 30.0, 0.5, ROWS, NONE) == (-1, 0)
     # P1 already isolated: a Ph fault is decided among the rest (member 0's alarms are ignored).
     iso = np.array([False, True, False, False])
     sig = {(1, 2): "+", (2, 2): "+", (0, 2): "+", (1, 1): "+"}
-    assert bank.decide(*_stats(sig), 20.0, 30.0, ROWS, iso) == (2, bank.REASON_MEAN)
+    assert bank.decide(*_stats(sig), 20.0, 30.0, 0.5, ROWS, iso) == (2, bank.REASON_MEAN)
     # Below the thresholds nothing happens.
     gp, gn, gv = _stats({(0, 2): "+", (1, 2): "+", (2, 2): "+"})
-    assert bank.decide(gp * 0.19, gn, gv, 20.0, 30.0, ROWS, NONE) == (-1, 0)
+    assert bank.decide(gp * 0.19, gn, gv, 20.0, 30.0, 0.5, ROWS, NONE) == (-1, 0)
 
 
 @pytest.fixture(scope="module")
@@ -192,5 +200,9 @@ def test_configuration_errors_name_the_parameter() -> None:
         IsolationConfig(dropout_samples=0)
     with pytest.raises(ObserverConfigError, match=r"isolation\.mean_threshold"):
         IsolationConfig(mean_threshold=-1.0)
+    with pytest.raises(ObserverConfigError, match=r"isolation\.consistency_ratio"):
+        IsolationConfig(consistency_ratio=0.0)
+    with pytest.raises(ObserverConfigError, match=r"need mean_shift < 2 residual_clip"):
+        IsolationConfig(mean_shift=9.0, residual_clip=4.0)
     cfg = IsolationConfig.from_params(load_params())
     assert cfg == IsolationConfig()  # config/observer.yaml holds the documented defaults
