@@ -39,11 +39,16 @@ from eha_observer.ekbuio import Ekbuio
 from eha_plant_sim.config import PlantParams
 from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
 
+from eha_observer.detector import FaultDetector
+from eha_observer.isolation import IsolatingObserver, SensorIsolator
+from eha_observer.supervisor import SupervisedObserver
+
 sim = PlantSimulator(SimulatorConfig.from_config())
 obs = Ekbuio(ObserverConfig.from_config(), PlantParams.from_config())
+fdi = IsolatingObserver(SupervisedObserver(obs, FaultDetector()), SensorIsolator())  # and the isolation bank
 for _ in range(3):
     s = sim.measure()
-    obs.step(np.array([s.position, s.p1, s.p_head, s.p_rod]), None, 0.5)
+    fdi.process(np.array([s.position, s.p1, s.p_head, s.p_rod]), np.ones(4, dtype=np.bool_), 0.5)
     sim.step(0.5)
 PY
   touch "$venv/.eha-warm"
