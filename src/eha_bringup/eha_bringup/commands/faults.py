@@ -36,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--doc", type=Path, help="documentation file to update (default docs/faults.md)")
     p.add_argument("--no-doc", action="store_true", help="print the table only")
     p.add_argument("--json", type=Path, help="also write the rows as JSON to this file")
+    p.add_argument("--jobs", type=int, default=1, help="in-process: run this many variants at once (default 1)")
     p.set_defaults(func=main)
 
 
@@ -49,6 +50,8 @@ def _command_line(args: argparse.Namespace) -> str:
         parts += ["--duration", f"{args.duration:g}"]
     if args.onset is not None:
         parts += ["--onset", f"{args.onset:g}"]
+    if args.jobs > 1:
+        parts += ["--jobs", str(args.jobs)]
     return " ".join(parts)
 
 
@@ -68,6 +71,8 @@ def main(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else scenario.duration
     if args.onset is not None and not 0.0 <= args.onset < duration:
         raise CommandError(f"--onset {args.onset!r} must lie in [0, duration = {duration:g}) s")
+    if args.jobs < 1 or (args.jobs > 1 and args.graph):
+        raise CommandError(f"--jobs {args.jobs!r} must be >= 1, and 1 with --graph (one graph at a time)")
     if args.bags is not None and not args.graph:
         raise CommandError("--bags needs --graph (in-process runs record no bag)")
     doc = None if args.no_doc else (args.doc or default_doc())
@@ -87,6 +92,7 @@ def main(args: argparse.Namespace) -> int:
         bags=args.bags,
         scenario=scenario,
         progress=progress,
+        jobs=args.jobs,
     )
     table = render(rows, _command_line(args))
     print(table, end="")

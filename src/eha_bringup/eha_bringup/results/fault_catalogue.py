@@ -228,8 +228,12 @@ def run_catalogue(
     bags: Path | None = None,
     scenario: Scenario | None = None,
     progress: Callable[[str], None] | None = None,
+    jobs: int = 1,
 ) -> list[CatalogueRow]:
-    """Run the catalogue (all variants by default), in-process or through the graph (bags under `bags`)."""
+    """Run the catalogue (all variants by default), in-process or through the graph (bags under `bags`).
+
+    jobs > 1 (in-process only) runs that many variants at once in worker processes; each variant is an
+    independent seeded run, so the rows are the same as one after the other."""
     sc = scenario or load_catalogue()
     names = list(variants or sc.variant_names())
     unknown = [v for v in names if v not in sc.variant_names()]
@@ -237,6 +241,17 @@ def run_catalogue(
         from eha_bringup.errors import CommandError
 
         raise CommandError(f"no catalogue variant(s) {unknown}; variants: {', '.join(sc.variant_names())}")
+    if jobs > 1 and not graph:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(_row_inprocess, str(sc.path), v, duration, onset) for v in names]
+            out = []
+            for v, f in zip(names, futures, strict=True):
+                out.append(f.result())
+                if progress is not None:
+                    progress(v)
+        return out
     rows = []
     with tempfile.TemporaryDirectory(prefix="eha-faults-") as tmp:
         bag_root = bags or Path(tmp)
@@ -248,6 +263,17 @@ def run_catalogue(
             fault = _describe(values)
             rows.append(judge(v, fault, _series(sc, v, ov, duration, graph, bag_root), _first_kind(values)))
     return rows
+
+
+def _row_inprocess(path: str, variant: str, duration: float | None, onset: float | None) -> CatalogueRow:
+    """One in-process catalogue row (the worker of run_catalogue's jobs > 1)."""
+    from eha_bringup.scenario.closed_loop import run_inprocess
+
+    sc = load_scenario(path)
+    ov = shifted_overrides(sc, variant, onset)
+    values = {**sc.node_params(variant)["plant_sim"], **ov.get("plant_sim", {})}
+    series = run_inprocess(sc, variant, duration=duration, overrides=ov).series()
+    return judge(variant, _describe(values), series, _first_kind(values))
 
 
 def _first_kind(values: Mapping[str, Any]) -> str:
