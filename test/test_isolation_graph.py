@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from eha_bringup.graph.run import run_graph
-from eha_bringup.scenario.metrics import compute_metrics
 from eha_bringup.results.report import read_run
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
+from eha_bringup.scenario.metrics import compute_metrics
 from eha_common.testing import random_domain_id
 
 SCENARIO = """

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from eha_bringup.cli import main as eha_main
-from eha_bringup.scenario.metrics import compute_metrics
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
+from eha_bringup.scenario.metrics import compute_metrics
 
 
 @pytest.fixture(scope="module")
