@@ -57,6 +57,12 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="clock mode (default lockstep)")
     p.add_argument("--composed", action="store_true", help="all four nodes in one process on one executor")
     p.add_argument("--no-ros", action="store_true", help="in-process run of the cores (no ROS, no bag)")
+    p.add_argument(
+        "--fused",
+        action="store_true",
+        help="with --no-ros: the compiled fused loop (same numbers as the step-by-step runner, ~10-40x faster; "
+        "docs/performance.md)",
+    )
     p.add_argument("--duration", type=float, help="override the scenario duration (s)")
     p.add_argument("--seed", type=int, help="override the plant noise seed")
     p.add_argument("--bags", type=Path, default=DEFAULT_BAGS, help="directory for the run bags (default bags/)")
@@ -109,6 +115,8 @@ def run_variants(args: argparse.Namespace, scenario_name: str) -> list[dict[str,
     overrides = parse_overrides(args.overrides)
     if args.seed is not None:
         overrides.setdefault("plant_sim", {})["seed"] = args.seed
+    if getattr(args, "fused", False) and not args.no_ros:
+        raise CommandError("--fused is the compiled in-process loop: use it with --no-ros")
     rows = []
     for variant in variants:
         name = scenario.run_name(variant) + args.tag
@@ -122,13 +130,17 @@ def run_variants(args: argparse.Namespace, scenario_name: str) -> list[dict[str,
 def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
     from eha_bringup.results.metrics import compute_metrics
     from eha_bringup.scenario.closed_loop import run_inprocess
+    from eha_bringup.scenario.fused import run_fused
 
     if getattr(args, "kill_at", None):
         raise CommandError("--kill-at needs the ROS graph (not --no-ros): it kills a node process")
-    log = run_inprocess(scenario, variant, duration=args.duration, overrides=overrides)
+    fused = bool(getattr(args, "fused", False))
+    runner = run_fused if fused else run_inprocess
+    log = runner(scenario, variant, duration=args.duration, overrides=overrides)
     m = compute_metrics(log.series())
-    row = {"run": name, "mode": "in-process", "ok": True, **m.as_dict()}
-    print(f"  {name}: in-process, {log.t.size} samples, wall {log.wall_time_s:.1f} s", file=sys.stderr)
+    mode = "in-process fused" if fused else "in-process"
+    row = {"run": name, "mode": mode, "ok": True, **m.as_dict()}
+    print(f"  {name}: {mode}, {log.t.size} samples, wall {log.wall_time_s:.1f} s", file=sys.stderr)
     return row
 
 

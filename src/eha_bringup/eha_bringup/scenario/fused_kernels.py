@@ -1,0 +1,770 @@
+"""Compiled (numba) twins of the per-sample closed loop: one `closed_loop_kernel` call runs all samples.
+
+The step-by-step runner (eha_bringup.scenario.closed_loop) calls the cores of the four nodes once per sample
+from Python; this module runs the same sample loop in one nopython function. The physics is not written
+twice: the plant is advanced by `eha_plant_sim.integrator.zoh_step_kernel` and the observer by
+`eha_observer.kernels.step`/`screen`, the very kernels the nodes call. The pure-Python cores get a numba
+twin here, each a transcription of its source with the same float64 operations in the same order (the
+equality tests in test_fused_loop.py compare every stream bit for bit):
+
+    twin                      source (the reference)                          state
+    compose_reading           eha_plant_sim.faults.FaultInjector.apply       stuck latch, last output
+                              (composition 1-5; the time-only terms come
+                              precomputed, eha_bringup.scenario.fused)
+    observer_process          eha_observer.supervisor.SupervisedObserver      X, P_s, k, initialised, recovering
+                              + Ekbuio.initialize / step (health check)
+    detector_update           eha_observer.detector.FaultDetector.update     flag, above, below
+    switch_select             eha_ftc_switch.switch.FlagSwitch.select        mode, counts, last output
+                              (lockstep: estimate and flag ages are 0)
+    controller_step           eha_belbic.controller.PositionController       held command, stale count,
+                              + belbic.Belbic / pid.Pid + conditioning        weights, filters, integrals
+    guard_filter              eha_common.command_guard.CommandGuard.filter   last valid voltage
+
+State lives in small float64 / int64 arrays with the index constants below (no allocation per sample). The
+`_F*`, `_I*`, `_C*` indices are private to this module and its packer (eha_bringup.scenario.fused).
+Python's `min(a, b)` / `max(a, b)` are spelt out (`b if b < a else a`, `b if b > a else a`) because that
+is exactly what CPython evaluates.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from eha_common.jit import njit
+from eha_observer import kernels
+from eha_plant_sim.integrator import zoh_step_kernel
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+NXA = 6
+NY = 4
+
+# Feedback source codes (eha_ftc_switch.switch.Source order).
+SOURCE_SENSOR = 0
+SOURCE_ESTIMATE = 1
+SOURCE_NONE = 2
+SOURCE_NAMES: tuple[str, str, str] = ("sensor", "estimate", "none")
+
+# Loop status codes (the packer raises the stepwise runner's exception for each).
+STATUS_OK = 0
+STATUS_NONFINITE_COMMAND = 1  # PlantSimulator.step: InvalidCommandError
+STATUS_INTEGRATION_FAILED = 2  # PlantSimulator.step: IntegrationError
+
+# ---- observer: float parameters (obs_f), int parameters (obs_i), int state (obs_s) ---------------------
+OF_DT = 0
+OF_G = 1
+OF_MAX_TRACE = 2
+OF_VAR_V0 = 3  # initial_velocity_std ** 2
+OF_VAR_FILL = 4  # (50e5) ** 2: variance of a pressure that is unusable at initialisation
+OF_N = 5
+OI_SUBSTEPS = 0
+OI_FAULT_ROW = 1
+OI_CAL_STEPS = 2
+OI_N = 3
+OS_INIT = 0  # observer initialised (Ekbuio.initialized)
+OS_K = 1  # Ekbuio._k
+OS_RECOVERING = 2  # SupervisedObserver.recovering
+OS_N = 3
+
+# ---- detector: float parameters, int state -------------------------------------------------------------
+DF_KAPPA = 0
+DF_RELEASE_RATIO = 1
+DF_PERSISTENCE = 2
+DF_RELEASE_PERSISTENCE = 3
+DF_LATCH = 4
+DF_N = 5
+DS_FLAG = 0
+DS_ABOVE = 1
+DS_BELOW = 2
+DS_N = 3
+
+# ---- switch: float parameters, int state ---------------------------------------------------------------
+SF_ENABLED = 0
+SF_RETURN = 1  # return_policy is RETURN
+SF_RETURN_AFTER = 2
+SF_RETURN_MAX_DEV = 3
+SF_MAX_MISSING = 4
+SF_MAX_HOLD = 5
+SF_SENSOR_MIN = 6
+SF_SENSOR_MAX = 7
+SF_N = 8
+SS_MODE = 0  # 0 sensor, 1 estimate
+SS_CLEAR = 1
+SS_HOLD = 2
+SS_MISSING = 3
+SS_LAST_SET = 4
+SS_N = 5
+
+# ---- controller: float parameters (ctl_f), float state (ctl_s) -----------------------------------------
+CF_KIND = 0  # 0 BELBIC, 1 PID
+CF_STALE_SAMPLES = 1
+CF_DT = 2  # conditioning dt (learning, int u)
+CF_LIMIT = 3  # output_limit, V
+CF_L = 4
+CF_C = 5
+CF_KE = 6
+CF_KU = 7
+CF_KR = 8
+CF_KP = 9
+CF_KI = 10
+CF_KD = 11
+CF_ALPHA = 12
+CF_BETA = 13
+CF_VMAX = 14
+CF_WLIM = 15
+CF_OFC_TH = 16
+CF_LEARNING = 17
+CF_REW_ZERO = 18
+CF_REW_LIMIT = 19
+CF_IU_LIMIT = 20
+CF_LP_A = 21  # feedback low-pass gain
+CF_D_DT = 22  # derivative dt
+CF_D_A = 23  # derivative low-pass gain
+CF_I_DT = 24  # error integrator dt
+CF_I_LIMIT = 25  # error integrator bound
+CF_N = 26
+CS_LAST = 0  # PositionController._last
+CS_UNUSABLE = 1
+CS_V = 2  # 4 amygdala weights (BELBIC)
+CS_W = 6  # 3 orbitofrontal weights (BELBIC)
+CS_LP_SET = 9
+CS_LP_Y = 10
+CS_D_LP_SET = 11
+CS_D_LP_Y = 12
+CS_D_PREV_SET = 13
+CS_D_PREV = 14
+CS_D_VAL = 15
+CS_INT = 16
+CS_IU = 17
+CS_PREV_UNSAT = 18
+CS_PREV_REW = 19
+CS_N = 20
+
+# ---- command guard: float parameters, float state ------------------------------------------------------
+GF_LIMIT = 0
+GF_REJECT = 1
+GF_N = 2
+
+
+@njit
+def compose_reading(
+    healthy: FloatArray,
+    has_faults: bool,
+    gain: FloatArray,
+    add: FloatArray,
+    rep_set: BoolArray,
+    rep_val: FloatArray,
+    stuck: BoolArray,
+    held_set: BoolArray,
+    held: FloatArray,
+    last_set: BoolArray,
+    last: FloatArray,
+    out: FloatArray,
+) -> None:
+    """FaultInjector.apply's composition for one sample (eha_plant_sim.faults, steps 1-4), into `out` (4,).
+
+    gain, add, rep_set, rep_val, stuck (4,): the sample's active-fault terms in configuration order
+    (product of gains, sum of additive terms, first non-finite replacement, any stuck fault). held_set/held
+    are the stuck latches, last_set[0]/last the previous sample's outputs; all updated in place.
+    """
+    if not has_faults:
+        for c in range(NY):
+            out[c] = healthy[c]
+            last[c] = out[c]
+        last_set[0] = True
+        return
+    for c in range(NY):
+        y = gain[c] * healthy[c] + add[c]
+        if rep_set[c]:
+            y = rep_val[c]
+        if stuck[c]:
+            if not held_set[c]:
+                held[c] = y if not last_set[0] else last[c]
+                held_set[c] = True
+            y = held[c]
+        else:
+            held_set[c] = False
+        out[c] = y
+    for c in range(NY):
+        last[c] = out[c]
+    last_set[0] = True
+
+
+@njit
+def detector_update(d: float, prm: FloatArray, st: IntArray) -> bool:
+    """FaultDetector.update: flag of sample k from d^s_k (m); st = [flag, above, below] updated."""
+    a = abs(d) if math.isfinite(d) else math.inf
+    kappa = prm[DF_KAPPA]
+    st[DS_ABOVE] = st[DS_ABOVE] + 1 if a > kappa else 0
+    st[DS_BELOW] = st[DS_BELOW] + 1 if a <= prm[DF_RELEASE_RATIO] * kappa else 0
+    if st[DS_FLAG] == 0:
+        if st[DS_ABOVE] >= prm[DF_PERSISTENCE]:
+            st[DS_FLAG] = 1
+    elif prm[DF_LATCH] == 0.0 and st[DS_BELOW] >= prm[DF_RELEASE_PERSISTENCE]:
+        st[DS_FLAG] = 0
+    return st[DS_FLAG] != 0
+
+
+@njit
+def observer_initialize(
+    y: FloatArray,
+    valid: BoolArray,
+    limits: FloatArray,
+    measurement_noise: FloatArray,
+    state_scale2: FloatArray,
+    obs_f: FloatArray,
+    X: FloatArray,
+    Ps: FloatArray,
+) -> bool:
+    """Ekbuio.initialize: X, P_s (scaled) from y_0, in place; False when the position reading is unusable."""
+    used, _ = kernels.screen(y, valid, limits)
+    if not used[0]:
+        return False
+    var = np.zeros(NXA)
+    for i in range(NXA):
+        X[i] = 0.0
+    X[1] = y[0]
+    var[0] = obs_f[OF_VAR_V0]
+    var[1] = measurement_noise[0]
+    for i in range(1, NY):
+        if used[i]:
+            X[i + 1] = y[i]
+            var[i + 1] = measurement_noise[i]
+        else:
+            X[i + 1] = 0.0
+            var[i + 1] = obs_f[OF_VAR_FILL]
+    for i in range(NXA):
+        for j in range(NXA):
+            Ps[i, j] = 0.0
+        Ps[i, i] = var[i] / state_scale2[i]
+    return True
+
+
+@njit
+def observer_step(
+    y: FloatArray,
+    valid: BoolArray,
+    voltage: float,
+    p: FloatArray,
+    qs: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    limits: FloatArray,
+    inv_norm2: FloatArray,
+    obs_f: FloatArray,
+    obs_i: IntArray,
+    obs_s: IntArray,
+    X: FloatArray,
+    Ps: FloatArray,
+) -> bool:
+    """Ekbuio.step after initialisation: predict + update, health check; commits X, P_s, k when it succeeds.
+
+    Returns False where Ekbuio.step raises an ObserverError (prediction failed, innovation covariance not
+    positive definite, covariance diverged); the state is then unchanged, as there.
+    """
+    k = obs_s[OS_K] + 1
+    cal = k < obs_i[OI_CAL_STEPS]
+    mode = 1 if voltage >= 0.0 else -1  # integrator.mode_for
+    Xn, Psn, P, _, _, _, _, _, _, st = kernels.step(
+        X,
+        Ps,
+        y,
+        valid,
+        voltage,
+        mode,
+        cal,
+        obs_f[OF_DT],
+        obs_i[OI_SUBSTEPS],
+        p,
+        qs,
+        rs,
+        C,
+        ebar_col,
+        obs_i[OI_FAULT_ROW],
+        obs_f[OF_G],
+        limits,
+    )
+    if st != kernels.STATUS_OK:
+        return False
+    # Health check (Ekbuio.step): normalised trace of P (SI) and finiteness. The trace is summed in index
+    # order; numpy's dot may order the 6 products differently, which can move the trace by an ulp: the
+    # decision differs only for a trace within ~1e-14 relative of the bound.
+    trace = 0.0
+    finite = True
+    for i in range(NXA):
+        trace += P[i, i] * inv_norm2[i]
+        for j in range(NXA):
+            if not math.isfinite(P[i, j]):
+                finite = False
+    if not trace <= obs_f[OF_MAX_TRACE] or not finite:
+        return False
+    X[:] = Xn
+    Ps[:, :] = Psn
+    obs_s[OS_K] = k
+    return True
+
+
+@njit
+def observer_process(
+    y: FloatArray,
+    valid: BoolArray,
+    voltage: float,
+    p: FloatArray,
+    qs: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    limits: FloatArray,
+    inv_norm2: FloatArray,
+    measurement_noise: FloatArray,
+    state_scale2: FloatArray,
+    obs_f: FloatArray,
+    obs_i: IntArray,
+    obs_s: IntArray,
+    X: FloatArray,
+    Ps: FloatArray,
+    det_f: FloatArray,
+    det_s: IntArray,
+    sup_flag: BoolArray,
+) -> tuple[bool, bool, bool]:
+    """SupervisedObserver.process (no `initialise` request): returns (estimate present, flag, usable).
+
+    The estimate is X (updated in place). sup_flag[0] is SupervisedObserver.flag (the last flag).
+    """
+    calibrating = False
+    ok = False
+    if obs_s[OS_INIT] == 0:
+        if observer_initialize(y, valid, limits, measurement_noise, state_scale2, obs_f, X, Ps):
+            obs_s[OS_INIT] = 1
+            obs_s[OS_K] = 0
+            calibrating = True
+            ok = True
+        else:
+            return False, sup_flag[0], False  # no usable position to start from: try on the next sample
+    else:
+        ok = observer_step(y, valid, voltage, p, qs, rs, C, ebar_col, limits, inv_norm2, obs_f, obs_i, obs_s, X, Ps)
+        if ok:
+            calibrating = obs_s[OS_K] < obs_i[OI_CAL_STEPS]
+        else:
+            # Failure: reset the filter and the detector, re-initialise from this sample's measurements.
+            obs_s[OS_INIT] = 0
+            det_s[DS_FLAG] = 0
+            det_s[DS_ABOVE] = 0
+            det_s[DS_BELOW] = 0
+            obs_s[OS_RECOVERING] = 1
+            if observer_initialize(y, valid, limits, measurement_noise, state_scale2, obs_f, X, Ps):
+                obs_s[OS_INIT] = 1
+                obs_s[OS_K] = 0
+                calibrating = True
+            else:
+                sup_flag[0] = False
+                return False, False, False
+    if obs_s[OS_RECOVERING] != 0 and not calibrating:
+        obs_s[OS_RECOVERING] = 0
+    flag = detector_update(X[NXA - 1], det_f, det_s)
+    sup_flag[0] = flag
+    return True, flag, obs_s[OS_RECOVERING] == 0
+
+
+@njit
+def _switch_emit(position: float, source: int, st: IntArray, last: FloatArray) -> tuple[float, int]:
+    st[SS_HOLD] = 0
+    last[0] = position
+    st[SS_LAST_SET] = 1
+    return position, source
+
+
+@njit
+def _switch_hold(prm: FloatArray, st: IntArray, last: FloatArray) -> tuple[float, int]:
+    st[SS_HOLD] += 1
+    if st[SS_LAST_SET] != 0 and st[SS_HOLD] <= prm[SF_MAX_HOLD]:
+        return last[0], (SOURCE_SENSOR if st[SS_MODE] == 0 else SOURCE_ESTIMATE)
+    return math.nan, SOURCE_NONE
+
+
+@njit
+def switch_select(
+    sensor_present: bool,
+    sensor_position: float,
+    estimate_present: bool,
+    estimate_position: float,
+    flag_known: bool,
+    flag: bool,
+    prm: FloatArray,
+    st: IntArray,
+    last: FloatArray,
+) -> tuple[float, int]:
+    """FlagSwitch.select with estimate_age = fault_age = 0 (lockstep): (position or NaN, source code).
+
+    sensor_present False = None (never arrived); estimate_present False = None; flag_known False = None.
+    """
+    sensor_ok = sensor_present and math.isfinite(sensor_position)
+    if sensor_ok and not prm[SF_SENSOR_MIN] <= sensor_position <= prm[SF_SENSOR_MAX]:
+        sensor_ok = False
+    y = sensor_position if sensor_present and sensor_ok else math.nan
+    missing = not sensor_present
+    st[SS_MISSING] = st[SS_MISSING] + 1 if missing else 0
+    est_ok = estimate_present and math.isfinite(estimate_position)  # age 0 <= max_estimate_age
+    estimate = estimate_position if est_ok else math.nan
+    clean = flag_known and not flag and sensor_ok and est_ok and abs(y - estimate) <= prm[SF_RETURN_MAX_DEV]
+    flag_true = flag_known and flag
+    if prm[SF_ENABLED] == 0.0:
+        st[SS_MODE] = 0
+        if sensor_ok:
+            return _switch_emit(y, SOURCE_SENSOR, st, last)
+        return _switch_hold(prm, st, last)
+    if st[SS_MODE] == 0:
+        too_many_missing = st[SS_MISSING] > prm[SF_MAX_MISSING]
+        if flag_true or (not sensor_ok and not missing) or too_many_missing:
+            st[SS_MODE] = 1
+            st[SS_CLEAR] = 0
+        elif missing:
+            if est_ok:
+                return _switch_emit(estimate, SOURCE_ESTIMATE, st, last)
+            return _switch_hold(prm, st, last)
+    elif prm[SF_RETURN] != 0.0:
+        st[SS_CLEAR] = st[SS_CLEAR] + 1 if clean else 0
+        if st[SS_CLEAR] >= prm[SF_RETURN_AFTER]:
+            st[SS_MODE] = 0
+            st[SS_CLEAR] = 0
+    if st[SS_MODE] == 0:
+        return _switch_emit(y, SOURCE_SENSOR, st, last)
+    if est_ok:
+        return _switch_emit(estimate, SOURCE_ESTIMATE, st, last)
+    return _switch_hold(prm, st, last)
+
+
+@njit
+def _saturate(x: float, limit: float) -> float:
+    """conditioning.saturate."""
+    if x > limit:
+        return limit
+    if x < -limit:
+        return -limit
+    return x
+
+
+@njit
+def _windup_freeze(error: float, unsaturated: float, limit: float) -> bool:
+    """conditioning.windup_freeze."""
+    return (unsaturated > limit and error > 0.0) or (unsaturated < -limit and error < 0.0)
+
+
+@njit
+def _lowpass(s: FloatArray, i_set: int, i_y: int, a: float, x: float) -> float:
+    """conditioning.LowPass.update on the state slots (set flag, value)."""
+    y = x if s[i_set] == 0.0 else s[i_y] + a * (x - s[i_y])
+    s[i_set] = 1.0
+    s[i_y] = y
+    return y
+
+
+@njit
+def _derivative(s: FloatArray, prm: FloatArray, x: float) -> float:
+    """conditioning.FilteredDerivative.update."""
+    z = _lowpass(s, CS_D_LP_SET, CS_D_LP_Y, prm[CF_D_A], x)
+    d = 0.0 if s[CS_D_PREV_SET] == 0.0 else (z - s[CS_D_PREV]) / prm[CF_D_DT]
+    s[CS_D_VAL] = d
+    s[CS_D_PREV] = z
+    s[CS_D_PREV_SET] = 1.0
+    return d
+
+
+@njit
+def _integrate(s: FloatArray, prm: FloatArray, x: float, frozen: bool) -> float:
+    """conditioning.ClampedIntegrator.update."""
+    if not frozen:
+        s[CS_INT] = _saturate(s[CS_INT] + x * prm[CF_I_DT], prm[CF_I_LIMIT])
+    return s[CS_INT]
+
+
+@njit
+def _restart_filters(s: FloatArray) -> None:
+    """Belbic / Pid.restart_filters: low-pass, derivative and anti-windup memory forgotten."""
+    s[CS_LP_SET] = 0.0
+    s[CS_D_LP_SET] = 0.0
+    s[CS_D_PREV_SET] = 0.0
+    s[CS_D_VAL] = 0.0
+    s[CS_PREV_UNSAT] = 0.0
+    s[CS_PREV_REW] = 0.0
+
+
+@njit
+def belbic_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
+    """eha_belbic.belbic.Belbic.step (eqs 39-47): u_k in V; weights, filters and integrals in `s`."""
+    y_f = _lowpass(s, CS_LP_SET, CS_LP_Y, prm[CF_LP_A], feedback)
+    e = (reference - y_f) / prm[CF_L]
+    lim = prm[CF_REW_LIMIT]
+    frozen = _windup_freeze(e, s[CS_PREV_UNSAT], lim) or _windup_freeze(e, s[CS_PREV_REW], lim)
+    int_e = _integrate(s, prm, e, frozen)
+    de = _derivative(s, prm, e)
+    s_e = prm[CF_KE] * e
+    s_u = prm[CF_KU] * s[CS_IU]
+    s_r = prm[CF_KR] * reference / prm[CF_L]
+    s_th = s_e if s_e > s_u else s_u
+    s_th = s_r if s_r > s_th else s_th
+    v_e, v_u, v_r, v_th = s[CS_V], s[CS_V + 1], s[CS_V + 2], s[CS_V + 3]
+    w_e, w_u, w_r = s[CS_W], s[CS_W + 1], s[CS_W + 2]
+    sum_aj = s_e * v_e + s_u * v_u + s_r * v_r
+    a_th = s_th * v_th
+    sum_a = sum_aj + a_th
+    sum_o = s_e * w_e + s_u * w_u + s_r * w_r
+    out = sum_a - sum_o
+    C = prm[CF_C]
+    u = _saturate(out * C, prm[CF_LIMIT])
+    rew_raw = prm[CF_KP] * e + prm[CF_KI] * int_e + prm[CF_KD] * de
+    rew = _saturate(rew_raw, lim)
+    if prm[CF_LEARNING] != 0.0:
+        dt = prm[CF_DT]
+        s2 = s_e * s_e + s_u * s_u + s_r * s_r
+        err_a = rew - sum_a
+        ka = dt * prm[CF_ALPHA]
+        s2a = s2 + s_th * s_th
+        if ka * s2a > 1.0:
+            ka = 1.0 / s2a
+        vmax = prm[CF_VMAX]
+        x = s_e * err_a
+        if x > 0.0:
+            t = v_e + ka * x
+            v_e = vmax if vmax < t else t
+        x = s_u * err_a
+        if x > 0.0:
+            t = v_u + ka * x
+            v_u = vmax if vmax < t else t
+        x = s_r * err_a
+        if x > 0.0:
+            t = v_r + ka * x
+            v_r = vmax if vmax < t else t
+        x = s_th * err_a
+        if x > 0.0:
+            t = v_th + ka * x
+            v_th = vmax if vmax < t else t
+        sum_a_ofc = sum_a if prm[CF_OFC_TH] != 0.0 else sum_aj
+        if abs(rew) > prm[CF_REW_ZERO]:
+            excess = sum_a_ofc - rew
+            r_o = (excess if excess > 0.0 else 0.0) - sum_o
+        else:
+            excess = sum_a_ofc - sum_o
+            r_o = excess if excess > 0.0 else 0.0
+        mu_o = dt * prm[CF_BETA]
+        if mu_o * s2 > 1.0:
+            mu_o = 1.0 / s2
+        kb = mu_o * r_o
+        wl = prm[CF_WLIM]
+        w_e = _saturate(w_e + kb * s_e, wl)
+        w_u = _saturate(w_u + kb * s_u, wl)
+        w_r = _saturate(w_r + kb * s_r, wl)
+        s[CS_V], s[CS_V + 1], s[CS_V + 2], s[CS_V + 3] = v_e, v_u, v_r, v_th
+        s[CS_W], s[CS_W + 1], s[CS_W + 2] = w_e, w_u, w_r
+    s[CS_IU] = _saturate(s[CS_IU] + u / C * prm[CF_DT], prm[CF_IU_LIMIT])
+    s[CS_PREV_UNSAT] = out
+    s[CS_PREV_REW] = rew_raw
+    return u
+
+
+@njit
+def pid_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
+    """eha_belbic.pid.Pid.step: u_k in V."""
+    limit = prm[CF_LIMIT]
+    y_f = _lowpass(s, CS_LP_SET, CS_LP_Y, prm[CF_LP_A], feedback)
+    e = reference - y_f
+    i = _integrate(s, prm, e, _windup_freeze(e, s[CS_PREV_UNSAT], limit))
+    d = _derivative(s, prm, e)
+    p_term = prm[CF_KP] * e
+    i_term = prm[CF_KI] * i
+    d_term = prm[CF_KD] * d
+    unsat = p_term + i_term + d_term
+    u = _saturate(unsat, limit)
+    s[CS_PREV_UNSAT] = unsat
+    return u
+
+
+@njit
+def controller_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
+    """PositionController.step (missed = 0): the guard, the stale watchdog and the BELBIC / PID core."""
+    stale_samples = prm[CF_STALE_SAMPLES]
+    if not (math.isfinite(feedback) and math.isfinite(reference)):
+        s[CS_UNUSABLE] += 1.0
+        if stale_samples > 0.0 and s[CS_UNUSABLE] > stale_samples:
+            s[CS_LAST] = 0.0
+            return 0.0
+        return s[CS_LAST]
+    if stale_samples > 0.0 and s[CS_UNUSABLE] > stale_samples:
+        _restart_filters(s)
+    s[CS_UNUSABLE] = 0.0
+    u = belbic_step(s, prm, reference, feedback) if prm[CF_KIND] == 0.0 else pid_step(s, prm, reference, feedback)
+    s[CS_LAST] = u
+    return u
+
+
+@njit
+def guard_filter(v: float, prm: FloatArray, last: FloatArray) -> float:
+    """CommandGuard.filter: the voltage the observer predicts with; last[0] = last valid voltage."""
+    if not math.isfinite(v):
+        return last[0]
+    if abs(v) > prm[GF_LIMIT]:
+        if prm[GF_REJECT] != 0.0:
+            return last[0]
+        v = math.copysign(prm[GF_LIMIT], v)
+        last[0] = v
+        return v
+    last[0] = v
+    return v
+
+
+@njit
+def closed_loop_kernel(
+    n_steps: int,
+    x0: FloatArray,
+    dt: float,
+    substeps: int,
+    p_plant: FloatArray,
+    sensor_std: FloatArray,
+    draws: FloatArray,
+    has_faults: bool,
+    f_gain: FloatArray,
+    f_add: FloatArray,
+    f_rep_set: BoolArray,
+    f_rep_val: FloatArray,
+    f_stuck: BoolArray,
+    f_drop: BoolArray,
+    f_active: BoolArray,
+    reference: FloatArray,
+    p_obs: FloatArray,
+    qs: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    limits: FloatArray,
+    inv_norm2: FloatArray,
+    measurement_noise: FloatArray,
+    state_scale2: FloatArray,
+    obs_f: FloatArray,
+    obs_i: IntArray,
+    det_f: FloatArray,
+    sw_f: FloatArray,
+    ctl_f: FloatArray,
+    ctl_s: FloatArray,
+    guard_f: FloatArray,
+    truth: FloatArray,
+    measured: FloatArray,
+    valid_out: BoolArray,
+    injected: FloatArray,
+    est: FloatArray,
+    flag_out: BoolArray,
+    feedback: FloatArray,
+    source: IntArray,
+    command: FloatArray,
+) -> tuple[int, int]:
+    """Samples k = 0..n_steps of eha_bringup.scenario.closed_loop.ClosedLoop.run in one compiled loop.
+
+    Inputs per sample (n = n_steps + 1 rows): draws (n, 4) standard normals of the sensor noise; the fault
+    terms f_* (n, 4) and f_active (n,) (eha_bringup.scenario.fused.fault_terms); reference (n,) r(t_k).
+    Outputs (preallocated, LoopLog's fields): truth (n, 5), measured (n, 4), valid_out (n, 4), injected (n,),
+    est (n, 6, NaN-filled), flag_out (n,), feedback (n,), source (n,) codes, command (n,).
+    Returns (status, k): STATUS_OK, or the failure and the sample it happened at.
+    """
+    n = n_steps + 1
+    x = x0.copy()
+    healthy = np.empty(NY)
+    y = np.empty(NY)
+    valid = np.empty(NY, dtype=np.bool_)
+    held_set = np.zeros(NY, dtype=np.bool_)
+    held = np.zeros(NY)
+    last_set = np.zeros(1, dtype=np.bool_)
+    last = np.zeros(NY)
+    X = np.zeros(NXA)
+    Ps = np.zeros((NXA, NXA))
+    obs_s = np.zeros(OS_N, dtype=np.int64)
+    det_s = np.zeros(DS_N, dtype=np.int64)
+    sup_flag = np.zeros(1, dtype=np.bool_)
+    sw_s = np.zeros(SS_N, dtype=np.int64)
+    sw_last = np.zeros(1)
+    guard_last = np.zeros(1)
+    u_prev = 0.0
+    for k in range(n):
+        # 1. Plant sensors at t_k (SensorModel.read + FaultInjector.apply).
+        for c in range(NY):
+            healthy[c] = x[1 + c] + sensor_std[c] * draws[k, c]
+        compose_reading(
+            healthy,
+            has_faults,
+            f_gain[k],
+            f_add[k],
+            f_rep_set[k],
+            f_rep_val[k],
+            f_stuck[k],
+            held_set,
+            held,
+            last_set,
+            last,
+            y,
+        )
+        for c in range(NY):
+            valid[c] = not f_drop[k, c]
+        for i in range(5):
+            truth[k, i] = x[i]
+        for c in range(NY):
+            measured[k, c] = y[c] if valid[c] else math.nan
+            valid_out[k, c] = valid[c]
+        if f_active[k]:
+            injected[k] = y[0] - healthy[0] if valid[0] else math.nan
+        else:
+            injected[k] = 0.0
+        # 2. Observer + detector (SupervisedObserver.process).
+        present, flag, usable_flag = observer_process(
+            y,
+            valid,
+            u_prev,
+            p_obs,
+            qs,
+            rs,
+            C,
+            ebar_col,
+            limits,
+            inv_norm2,
+            measurement_noise,
+            state_scale2,
+            obs_f,
+            obs_i,
+            obs_s,
+            X,
+            Ps,
+            det_f,
+            det_s,
+            sup_flag,
+        )
+        if present:
+            for i in range(NXA):
+                est[k, i] = X[i]
+            flag_out[k] = flag
+        usable = present and usable_flag
+        # 3. FTC switch.
+        fb, src = switch_select(
+            bool(valid[0]), y[0], usable, X[1], present, flag_out[k] if present else False, sw_f, sw_s, sw_last
+        )
+        if not math.isfinite(fb):
+            fb = math.nan
+        feedback[k] = fb
+        source[k] = src
+        # 4. Controller.
+        u = controller_step(ctl_s, ctl_f, reference[k], fb)
+        command[k] = u
+        # 5. Plant step over [t_k, t_k+1] with u held (PlantSimulator.step).
+        if k < n_steps:
+            if not math.isfinite(u):
+                return STATUS_NONFINITE_COMMAND, k
+            mode = 1 if u >= 0.0 else -1
+            xn = zoh_step_kernel(x, u, mode, dt, substeps, p_plant)
+            for i in range(5):
+                if not math.isfinite(xn[i]):
+                    return STATUS_INTEGRATION_FAILED, k
+            x = xn
+        u_prev = guard_filter(u, guard_f, guard_last)
+    return STATUS_OK, n
