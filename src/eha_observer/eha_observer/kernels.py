@@ -38,8 +38,8 @@ import math
 import numpy as np
 
 from eha_common.jit import njit
-from eha_plant_sim.integrator import GAMMA, lu_factor, lu_solve, robust_substep
-from eha_plant_sim.model import FloatArray, rhs_jac
+from eha_plant_sim.integrator import GAMMA, W_JPT, lu_factor_into, lu_solve_into, robust_substep_into, workspace
+from eha_plant_sim.model import FloatArray, rhs_jac_into
 
 NXA = 6
 NXP = 5
@@ -59,21 +59,37 @@ _PHI_A = 1.0 - _PHI_B
 @njit
 def resolvent(J: FloatArray, hg: float) -> FloatArray:
     """(I - hg J_s)^-1 with J_s = S^-1 J S the scaled 5x5 Jacobian (LU solves, one column at a time)."""
-    A = np.empty((NXP, NXP))
+    out = np.empty((NXP, NXP))
+    resolvent_into(J, hg, out, np.empty((NXP, NXP)), np.zeros(NXP, dtype=np.int64), np.empty((2, NXP)))
+    return out
+
+
+@njit
+def resolvent_into(J: FloatArray, hg: float, out: FloatArray, A: FloatArray, piv: np.ndarray, cols: FloatArray) -> None:
+    """`resolvent` into out (5, 5) with caller-owned scratch A (5, 5), piv (5,), cols (2, 5)."""
     for i in range(NXP):
         for j in range(NXP):
             A[i, j] = -hg * J[i, j] * STATE_SCALE[j] / STATE_SCALE[i]
         A[i, i] += 1.0
-    LU, piv = lu_factor(A)
-    out = np.empty((NXP, NXP))
-    e = np.zeros(NXP)
+    lu_factor_into(A, piv)
+    e = cols[0]
+    col = cols[1]
     for j in range(NXP):
         e[:] = 0.0
         e[j] = 1.0
-        col = lu_solve(LU, piv, e)
+        lu_solve_into(A, piv, e, col)
         for i in range(NXP):
             out[i, j] = col[i]
-    return out
+
+
+@njit
+def _same_point(a: FloatArray, b: FloatArray) -> bool:
+    """a and b hold the same doubles bit for bit (signed zeros told apart; NaN never matches)."""
+    same = True
+    for i in range(NXP):
+        if not (a[i] == b[i] and math.copysign(1.0, a[i]) == math.copysign(1.0, b[i])):
+            same = False
+    return same
 
 
 @njit
@@ -95,24 +111,39 @@ def predict(
     h = dt / substeps
     hg = h * GAMMA
     x = X[:NXP].copy()
-    _, Ja = rhs_jac(x, voltage, mode, p, True)
+    xn = np.empty(NXP)
+    dx = np.empty(NXP)
+    Ja = np.zeros((NXP, NXP))
+    Jb = np.zeros((NXP, NXP))
+    rhs_jac_into(x, voltage, mode, p, True, dx, Ja)
+    ws, Mw, Jw, piv = workspace()
     J1 = np.empty((NXP, NXP))
     P = Ps.copy()
     Phi = np.empty((NXP, NXP))
     T = np.empty((NXP, NXP))
     B = np.empty((NXP, NXP))
+    M1 = np.empty((NXP, NXP))
+    M2 = np.empty((NXP, NXP))
+    A = np.empty((NXP, NXP))
+    cols = np.empty((2, NXP))
+    col = np.empty(NXP)
     for _ in range(substeps):
-        xn = robust_substep(x, voltage, mode, h, p)
+        robust_substep_into(x, voltage, mode, h, p, xn, ws, Mw, Jw, piv)
         for i in range(NXP):
             if not math.isfinite(xn[i]):
                 return X, Ps, STATUS_PREDICTION_FAILED
-        _, Jb = rhs_jac(xn, voltage, mode, p, True)
+        # J(x_{n+1}): the integrator's last Newton evaluation is at x_{n+1} unless the pressure floor or a
+        # halving moved it (then evaluated here). The same function at the same point: the same numbers.
+        if _same_point(ws[W_JPT], xn):
+            Jb[:, :] = Jw
+        else:
+            rhs_jac_into(xn, voltage, mode, p, True, dx, Jb)
         # Stage 1 sits at t_n + gamma h: its Jacobian interpolated between the sub-step's ends.
         for i in range(NXP):
             for j in range(NXP):
                 J1[i, j] = (1.0 - GAMMA) * Ja[i, j] + GAMMA * Jb[i, j]
-        M1 = resolvent(J1, hg)
-        M2 = resolvent(Jb, hg)
+        resolvent_into(J1, hg, M1, A, piv, cols)
+        resolvent_into(Jb, hg, M2, A, piv, cols)
         for i in range(NXP):
             for j in range(NXP):
                 T[i, j] = _PHI_B * M1[i, j]
@@ -144,7 +175,6 @@ def predict(
                 P[i, j] = v
                 P[j, i] = v
         # P_xd <- Phi P_xd
-        col = np.empty(NXP)
         for i in range(NXP):
             s = 0.0
             for m in range(NXP):
@@ -154,8 +184,8 @@ def predict(
             P[i, NXP] = col[i]
             P[NXP, i] = col[i]
         P[NXP, NXP] += h * qs[NXP]
-        x = xn
-        Ja = Jb
+        x[:] = xn
+        Ja[:, :] = Jb
     Xn = np.empty(NXA)
     Xn[:NXP] = x
     Xn[NXP] = X[NXP]

@@ -26,7 +26,7 @@ import numpy as np
 from eha_common.jit import njit
 from eha_plant_sim.config import IDX, PlantParams
 from eha_plant_sim.errors import IntegrationError
-from eha_plant_sim.model import NX, FloatArray, rhs_jac
+from eha_plant_sim.model import NX, FloatArray, rhs_jac_into
 
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 _MAX_NEWTON = 12
@@ -39,8 +39,17 @@ _SCALE = np.array([1.0, 1.0, 1.0e6, 1.0e6, 1.0e6])
 @njit
 def lu_factor(A: FloatArray) -> tuple[FloatArray, np.ndarray]:
     """In-place LU with partial pivoting of a small dense matrix. Returns (LU, pivots)."""
+    piv = np.arange(A.shape[0])
+    lu_factor_into(A, piv)
+    return A, piv
+
+
+@njit
+def lu_factor_into(A: FloatArray, piv: np.ndarray) -> None:
+    """`lu_factor` with a caller-owned pivot array (n,), set here: A becomes its LU factors in place."""
     n = A.shape[0]
-    piv = np.arange(n)
+    for i in range(n):
+        piv[i] = i
     for k in range(n):
         m = k
         big = abs(A[k, k])
@@ -62,14 +71,20 @@ def lu_factor(A: FloatArray) -> tuple[FloatArray, np.ndarray]:
             a = A[i, k]
             for j in range(k + 1, n):
                 A[i, j] -= a * A[k, j]
-    return A, piv
 
 
 @njit
 def lu_solve(LU: FloatArray, piv: np.ndarray, b: FloatArray) -> FloatArray:
     """Solve A x = b from `lu_factor`'s output."""
+    y = np.empty(LU.shape[0])
+    lu_solve_into(LU, piv, b, y)
+    return y
+
+
+@njit
+def lu_solve_into(LU: FloatArray, piv: np.ndarray, b: FloatArray, y: FloatArray) -> None:
+    """`lu_solve` into a caller-owned y (n,) (y must not be b)."""
     n = LU.shape[0]
-    y = np.empty(n)
     for i in range(n):
         y[i] = b[piv[i]]
     for i in range(n):
@@ -82,12 +97,97 @@ def lu_solve(LU: FloatArray, piv: np.ndarray, b: FloatArray) -> FloatArray:
         for j in range(i + 1, n):
             s -= LU[i, j] * y[j]
         y[i] = s / LU[i, i]
-    return y
 
 
 # Newton convergence: every scaled increment |dY_i| / (ATOL_i + RTOL |Y_i|) below 1.
 _ATOL = np.array([1.0e-7, 1.0e-9, 1.0, 1.0, 1.0])
 _RTOL = 1.0e-9
+
+# Scratch rows of an integrator workspace (`workspace()`): vectors of length NX.
+_W_G = 0  # Newton residual
+_W_B = 1  # scaled right-hand side
+_W_Z = 2  # scaled solution
+_W_DY = 3  # Newton increment
+_W_ZERO = 4  # zeros (stage 1 has no explicit part)
+_W_Y1 = 5  # stage 1 value
+_W_F1 = 6  # f(Y1)
+_W_A2 = 7  # explicit part of stage 2
+_W_F2 = 8  # f(Y2)
+_W_TRIAL = 9  # a sub-step's result before acceptance
+W_JPT = 10  # the point at which J (the workspace Jacobian) was last evaluated (public: kernels.predict)
+_W_X = 11  # state being advanced (zoh_step_into)
+_W_ROWS = 12
+
+
+@njit
+def workspace() -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+    """Scratch arrays of the integrator kernels: (rows (12, 5), Newton matrix M (5, 5), Jacobian J (5, 5),
+    pivots (5,)). Allocate once per loop and pass to the `*_into` kernels: no allocation per Newton step.
+    After a `robust_substep_into`, J holds the Jacobian at the point stored in rows[W_JPT]."""
+    return np.zeros((_W_ROWS, NX)), np.zeros((NX, NX)), np.zeros((NX, NX)), np.zeros(NX, dtype=np.int64)
+
+
+@njit
+def _solve_stage_into(
+    x: FloatArray,
+    a: FloatArray,
+    hg: float,
+    voltage: float,
+    mode: int,
+    p: FloatArray,
+    y: FloatArray,
+    fy: FloatArray,
+    ws: FloatArray,
+    M: FloatArray,
+    J: FloatArray,
+    piv: np.ndarray,
+) -> bool:
+    """Solve Y = x + a + hg f(Y) by Newton from Y = x + a, into y and fy = f(Y). Returns converged.
+
+    Not converged: y is the last iterate and fy f at the iterate before it (what the step keeps then)."""
+    g = ws[_W_G]
+    b = ws[_W_B]
+    z = ws[_W_Z]
+    dy = ws[_W_DY]
+    jpt = ws[W_JPT]
+    for i in range(NX):
+        y[i] = x[i] + a[i]
+    for _ in range(_MAX_NEWTON):
+        rhs_jac_into(y, voltage, mode, p, True, fy, J)
+        for i in range(NX):
+            jpt[i] = y[i]
+        for i in range(NX):
+            g[i] = y[i] - x[i] - a[i] - hg * fy[i]
+        # Scaled Newton matrix S^-1 (I - hg J) S keeps pivoting meaningful across units.
+        for i in range(NX):
+            for j in range(NX):
+                M[i, j] = -hg * J[i, j] * _SCALE[j] / _SCALE[i]
+            M[i, i] += 1.0
+        lu_factor_into(M, piv)
+        for i in range(NX):
+            b[i] = g[i] / _SCALE[i]
+        lu_solve_into(M, piv, b, z)
+        for i in range(NX):
+            dy[i] = z[i] * _SCALE[i]
+        for i in range(NX):
+            y[i] = y[i] - dy[i]
+        done = True
+        for i in range(NX):
+            if abs(dy[i]) > _ATOL[i] + _RTOL * abs(y[i]):
+                done = False
+        finite = True
+        for i in range(NX):
+            if not math.isfinite(y[i]):
+                finite = False
+        if not finite:
+            return False
+        if done:
+            # f at the solution; its Jacobian comes free with it (the predictor reuses it: kernels.predict).
+            rhs_jac_into(y, voltage, mode, p, True, fy, J)
+            for i in range(NX):
+                jpt[i] = y[i]
+            return True
+    return False
 
 
 @njit
@@ -95,70 +195,125 @@ def _solve_stage(
     x: FloatArray, a: FloatArray, hg: float, voltage: float, mode: int, p: FloatArray
 ) -> tuple[FloatArray, FloatArray, bool]:
     """Solve Y = x + a + hg f(Y) by Newton from Y = x + a. Returns (Y, f(Y), converged)."""
-    y = x + a
-    for _ in range(_MAX_NEWTON):
-        fy, J = rhs_jac(y, voltage, mode, p, True)
-        g = y - x - a - hg * fy
-        # Scaled Newton matrix S^-1 (I - hg J) S keeps pivoting meaningful across units.
-        M = np.empty((NX, NX))
+    ws, M, J, piv = workspace()
+    y = np.empty(NX)
+    fy = np.empty(NX)
+    ok = _solve_stage_into(x, a, hg, voltage, mode, p, y, fy, ws, M, J, piv)
+    return y, fy, ok
+
+
+@njit
+def sdirk2_substep_into(
+    x: FloatArray,
+    voltage: float,
+    mode: int,
+    h: float,
+    p: FloatArray,
+    out: FloatArray,
+    ws: FloatArray,
+    M: FloatArray,
+    J: FloatArray,
+    piv: np.ndarray,
+) -> bool:
+    """One SDIRK2 step of length h (s) from x (shape (5,)) into out (not x). Returns converged."""
+    hg = h * GAMMA
+    zero = ws[_W_ZERO]
+    for i in range(NX):
+        zero[i] = 0.0
+    y1 = ws[_W_Y1]
+    f1 = ws[_W_F1]
+    ok1 = _solve_stage_into(x, zero, hg, voltage, mode, p, y1, f1, ws, M, J, piv)
+    if not ok1:
         for i in range(NX):
-            for j in range(NX):
-                M[i, j] = -hg * J[i, j] * _SCALE[j] / _SCALE[i]
-            M[i, i] += 1.0
-        LU, piv = lu_factor(M)
-        dy = lu_solve(LU, piv, g / _SCALE) * _SCALE
-        y = y - dy
-        done = True
-        for i in range(NX):
-            if abs(dy[i]) > _ATOL[i] + _RTOL * abs(y[i]):
-                done = False
-        if not np.all(np.isfinite(y)):
-            return y, fy, False
-        if done:
-            fy, _ = rhs_jac(y, voltage, mode, p, False)
-            return y, fy, True
-    return y, fy, False
+            out[i] = y1[i]
+        return False
+    a2 = ws[_W_A2]
+    c2 = h * (1.0 - GAMMA)
+    for i in range(NX):
+        a2[i] = c2 * f1[i]
+    ok2 = _solve_stage_into(x, a2, hg, voltage, mode, p, out, ws[_W_F2], ws, M, J, piv)
+    floor = p[_FLOOR]
+    for i in range(2, NX):
+        out[i] = max(out[i], floor)
+    return ok2
 
 
 @njit
 def sdirk2_substep(x: FloatArray, voltage: float, mode: int, h: float, p: FloatArray) -> tuple[FloatArray, bool]:
     """One SDIRK2 step of length h (s) from x (shape (5,)). Returns (x_next, converged)."""
-    hg = h * GAMMA
-    zero = np.zeros(NX)
-    y1, f1, ok1 = _solve_stage(x, zero, hg, voltage, mode, p)
-    if not ok1:
-        return y1, False
-    y2, _, ok2 = _solve_stage(x, h * (1.0 - GAMMA) * f1, hg, voltage, mode, p)
-    floor = p[_FLOOR]
-    for i in range(2, NX):
-        y2[i] = max(y2[i], floor)
-    return y2, ok2
+    ws, M, J, piv = workspace()
+    out = np.empty(NX)
+    ok = sdirk2_substep_into(x, voltage, mode, h, p, out, ws, M, J, piv)
+    return out, ok
+
+
+@njit
+def robust_substep_into(
+    x: FloatArray,
+    voltage: float,
+    mode: int,
+    h: float,
+    p: FloatArray,
+    xn: FloatArray,
+    ws: FloatArray,
+    M: FloatArray,
+    J: FloatArray,
+    piv: np.ndarray,
+) -> None:
+    """`robust_substep` into xn (may be x itself) with a caller-owned workspace."""
+    t_left = h
+    level = 0
+    for i in range(NX):
+        xn[i] = x[i]
+    trial = ws[_W_TRIAL]
+    while t_left > 1e-15 * h:
+        hh = min(h / 2.0**level, t_left)
+        ok = sdirk2_substep_into(xn, voltage, mode, hh, p, trial, ws, M, J, piv)
+        if ok or level >= _MAX_HALVINGS:
+            for i in range(NX):
+                xn[i] = trial[i]
+            t_left -= hh
+        else:
+            level += 1
 
 
 @njit
 def robust_substep(x: FloatArray, voltage: float, mode: int, h: float, p: FloatArray) -> FloatArray:
     """SDIRK2 over h, halving the step where Newton fails (iterative, no recursion in numba)."""
-    t_left = h
-    level = 0
-    xn = x.copy()
-    while t_left > 1e-15 * h:
-        hh = min(h / 2.0**level, t_left)
-        trial, ok = sdirk2_substep(xn, voltage, mode, hh, p)
-        if ok or level >= _MAX_HALVINGS:
-            xn = trial
-            t_left -= hh
-        else:
-            level += 1
+    ws, M, J, piv = workspace()
+    xn = np.empty(NX)
+    robust_substep_into(x, voltage, mode, h, p, xn, ws, M, J, piv)
     return xn
+
+
+@njit
+def zoh_step_into(
+    x: FloatArray,
+    voltage: float,
+    mode: int,
+    dt: float,
+    substeps: int,
+    p: FloatArray,
+    out: FloatArray,
+    ws: FloatArray,
+    M: FloatArray,
+    J: FloatArray,
+    piv: np.ndarray,
+) -> None:
+    """`zoh_step_kernel` into out (may be x itself) with a caller-owned workspace (`workspace()`)."""
+    h = dt / substeps
+    for i in range(NX):
+        out[i] = x[i]
+    for _ in range(substeps):
+        robust_substep_into(out, voltage, mode, h, p, out, ws, M, J, piv)
 
 
 @njit
 def zoh_step_kernel(x: FloatArray, voltage: float, mode: int, dt: float, substeps: int, p: FloatArray) -> FloatArray:
     """Advance x over one ZOH interval dt (s) with `substeps` SDIRK2 steps."""
-    h = dt / substeps
-    xn = x.copy()
-    for _ in range(substeps):
-        xn = robust_substep(xn, voltage, mode, h, p)
+    ws, M, J, piv = workspace()
+    xn = np.empty(NX)
+    zoh_step_into(x, voltage, mode, dt, substeps, p, xn, ws, M, J, piv)
     return xn
 
 
@@ -171,8 +326,9 @@ def simulate_kernel(
     out = np.empty((n + 1, NX))
     out[0] = x0
     x = x0.copy()
+    ws, M, J, piv = workspace()
     for k in range(n):
-        x = zoh_step_kernel(x, voltages[k], modes[k], dt, substeps, p)
+        zoh_step_into(x, voltages[k], modes[k], dt, substeps, p, x, ws, M, J, piv)
         out[k + 1] = x
     return out
 

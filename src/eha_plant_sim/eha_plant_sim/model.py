@@ -163,10 +163,20 @@ def relief_flow(P: float, p: FloatArray) -> tuple[float, float]:
 @njit
 def rhs_jac(x: FloatArray, voltage: float, mode: int, p: FloatArray, want_jac: bool) -> tuple[FloatArray, FloatArray]:
     """Eq 8 (corrected) right-hand side dx/dt and, if `want_jac`, its Jacobian d(dx/dt)/dx (5x5)."""
-    v, xp, p1, ph, pr = x[0], x[1], x[2], x[3], x[4]
-    ah, ar, l = p[_AH], p[_AR], p[_L]
     dx = np.empty(NX)
     J = np.zeros((NX, NX))
+    rhs_jac_into(x, voltage, mode, p, want_jac, dx, J)
+    return dx, J
+
+
+@njit
+def rhs_jac_into(
+    x: FloatArray, voltage: float, mode: int, p: FloatArray, want_jac: bool, dx: FloatArray, J: FloatArray
+) -> None:
+    """`rhs_jac` into caller-owned arrays dx (5,) and, if `want_jac`, J (5, 5) (zeroed first; untouched
+    otherwise). The integrator's inner loops call this form: no allocation per evaluation."""
+    v, xp, p1, ph, pr = x[0], x[1], x[2], x[3], x[4]
+    ah, ar, l = p[_AH], p[_AR], p[_L]
 
     qp = pump_flow(voltage, mode, p)
     qrel, dqrel = relief_flow(p1, p)
@@ -222,6 +232,9 @@ def rhs_jac(x: FloatArray, voltage: float, mode: int, p: FloatArray, want_jac: b
     dx[4] = br / volr * sr
 
     if want_jac:
+        for i in range(NX):
+            for j in range(NX):
+                J[i, j] = 0.0
         J[0, 0] = (-dfrc + dfs_dv) / m
         J[0, 1] = dfs_dx / m
         J[0, 3] = ah / m
@@ -243,7 +256,6 @@ def rhs_jac(x: FloatArray, voltage: float, mode: int, p: FloatArray, want_jac: b
             J[4, 1] = br * ar / (volr * volr) * sr
         J[4, 2] = -cr * dq2_dp1
         J[4, 4] = dbr / volr * sr - cr * dq2_dpr
-    return dx, J
 
 
 def _split_input(u: float | FloatArray) -> tuple[float, int]:

@@ -28,6 +28,7 @@ BENCH_TARGETS: dict[str, str] = {
     "controller": "eha_bringup.bench.controller",
     "safety": "eha_bringup.bench.safety",
     "tune": "eha_bringup.bench.tune",
+    "closed-loop": "eha_bringup.bench.closed_loop",
 }
 
 
