@@ -38,8 +38,8 @@ import math
 import numpy as np
 
 from eha_common.jit import njit
-from eha_plant_sim.integrator import GAMMA, W_JPT, lu_factor_into, lu_solve_into, robust_substep_into, workspace
-from eha_plant_sim.model import FloatArray, rhs_jac_into
+from eha_plant_sim.integrator import GAMMA, eval_into, lu_factor_into, lu_solve_into, robust_substep_into, workspace
+from eha_plant_sim.model import FloatArray
 
 NXA = 6
 NXP = 5
@@ -83,16 +83,6 @@ def resolvent_into(J: FloatArray, hg: float, out: FloatArray, A: FloatArray, piv
 
 
 @njit
-def _same_point(a: FloatArray, b: FloatArray) -> bool:
-    """a and b hold the same doubles bit for bit (signed zeros told apart; NaN never matches)."""
-    same = True
-    for i in range(NXP):
-        if not (a[i] == b[i] and math.copysign(1.0, a[i]) == math.copysign(1.0, b[i])):
-            same = False
-    return same
-
-
-@njit
 def predict(
     X: FloatArray,
     Ps: FloatArray,
@@ -115,8 +105,9 @@ def predict(
     dx = np.empty(NXP)
     Ja = np.zeros((NXP, NXP))
     Jb = np.zeros((NXP, NXP))
-    rhs_jac_into(x, voltage, mode, p, True, dx, Ja)
     ws, Mw, Jw, piv = workspace()
+    eval_into(x, voltage, mode, p, dx, ws, Jw)  # J(x_n); cached: the first Newton iterate of the step is x_n
+    Ja[:, :] = Jw
     J1 = np.empty((NXP, NXP))
     P = Ps.copy()
     Phi = np.empty((NXP, NXP))
@@ -133,11 +124,9 @@ def predict(
             if not math.isfinite(xn[i]):
                 return X, Ps, STATUS_PREDICTION_FAILED
         # J(x_{n+1}): the integrator's last Newton evaluation is at x_{n+1} unless the pressure floor or a
-        # halving moved it (then evaluated here). The same function at the same point: the same numbers.
-        if _same_point(ws[W_JPT], xn):
-            Jb[:, :] = Jw
-        else:
-            rhs_jac_into(xn, voltage, mode, p, True, dx, Jb)
+        # halving moved it; the workspace cache (integrator.eval_into) answers it then, else it is evaluated.
+        eval_into(xn, voltage, mode, p, dx, ws, Jw)
+        Jb[:, :] = Jw
         # Stage 1 sits at t_n + gamma h: its Jacobian interpolated between the sub-step's ends.
         for i in range(NXP):
             for j in range(NXP):

@@ -115,16 +115,60 @@ _W_A2 = 7  # explicit part of stage 2
 _W_F2 = 8  # f(Y2)
 _W_TRIAL = 9  # a sub-step's result before acceptance
 W_JPT = 10  # the point at which J (the workspace Jacobian) was last evaluated (public: kernels.predict)
-_W_X = 11  # state being advanced (zoh_step_into)
-_W_ROWS = 12
+W_FPT = 11  # f at that point
+W_KEY = 12  # [voltage, mode, 1 = the cached (point, f, J) is valid]
+_W_ROWS = 13
 
 
 @njit
 def workspace() -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
-    """Scratch arrays of the integrator kernels: (rows (12, 5), Newton matrix M (5, 5), Jacobian J (5, 5),
+    """Scratch arrays of the integrator kernels: (rows (13, 5), Newton matrix M (5, 5), Jacobian J (5, 5),
     pivots (5,)). Allocate once per loop and pass to the `*_into` kernels: no allocation per Newton step.
-    After a `robust_substep_into`, J holds the Jacobian at the point stored in rows[W_JPT]."""
+
+    The workspace also caches the last model evaluation: J = J(rows[W_JPT]), rows[W_FPT] = f(rows[W_JPT])
+    for the voltage and mode in rows[W_KEY] (`eval_into`). A sub-step starts where the previous one's
+    last Newton evaluation was, and the observer's predictor needs J at both ends of every sub-step: the
+    cache answers those without evaluating the model again. One workspace serves one parameter vector p."""
     return np.zeros((_W_ROWS, NX)), np.zeros((NX, NX)), np.zeros((NX, NX)), np.zeros(NX, dtype=np.int64)
+
+
+@njit
+def same_point(a: FloatArray, b: FloatArray) -> bool:
+    """a and b (5,) hold the same doubles bit for bit (signed zeros told apart; NaN never matches)."""
+    same = True
+    for i in range(NX):
+        if not (a[i] == b[i] and math.copysign(1.0, a[i]) == math.copysign(1.0, b[i])):
+            same = False
+    return same
+
+
+@njit
+def eval_into(
+    y: FloatArray, voltage: float, mode: int, p: FloatArray, fy: FloatArray, ws: FloatArray, J: FloatArray
+) -> None:
+    """fy = f(y) and J = J(y) (model.rhs_jac_into), answered from the workspace cache when y, the voltage and
+    the mode are bit for bit those of the last evaluation (the same function of the same inputs)."""
+    key = ws[W_KEY]
+    if (
+        key[2] == 1.0
+        and key[0] == voltage
+        and math.copysign(1.0, key[0]) == math.copysign(1.0, voltage)
+        and key[1] == mode
+        and same_point(ws[W_JPT], y)
+    ):
+        f = ws[W_FPT]
+        for i in range(NX):
+            fy[i] = f[i]
+        return
+    rhs_jac_into(y, voltage, mode, p, True, fy, J)
+    pt = ws[W_JPT]
+    f = ws[W_FPT]
+    for i in range(NX):
+        pt[i] = y[i]
+        f[i] = fy[i]
+    key[0] = voltage
+    key[1] = mode
+    key[2] = 1.0
 
 
 @njit
@@ -149,13 +193,10 @@ def _solve_stage_into(
     b = ws[_W_B]
     z = ws[_W_Z]
     dy = ws[_W_DY]
-    jpt = ws[W_JPT]
     for i in range(NX):
         y[i] = x[i] + a[i]
     for _ in range(_MAX_NEWTON):
-        rhs_jac_into(y, voltage, mode, p, True, fy, J)
-        for i in range(NX):
-            jpt[i] = y[i]
+        eval_into(y, voltage, mode, p, fy, ws, J)
         for i in range(NX):
             g[i] = y[i] - x[i] - a[i] - hg * fy[i]
         # Scaled Newton matrix S^-1 (I - hg J) S keeps pivoting meaningful across units.
@@ -182,10 +223,8 @@ def _solve_stage_into(
         if not finite:
             return False
         if done:
-            # f at the solution; its Jacobian comes free with it (the predictor reuses it: kernels.predict).
-            rhs_jac_into(y, voltage, mode, p, True, fy, J)
-            for i in range(NX):
-                jpt[i] = y[i]
+            # f at the solution; its Jacobian comes free with it (the next sub-step and the predictor reuse it).
+            eval_into(y, voltage, mode, p, fy, ws, J)
             return True
     return False
 
