@@ -9,6 +9,7 @@ not timed), then measures, in this run:
     sweep_10x       the same with 10 times as many kappa values (sorted search: ~ independent of their number)
     plant_s         the plant's own integrator over the same commands (eha_plant_sim.integrator.simulate_kernel):
                     the floor of any observer that predicts with the plant's physics
+    *_cpu_*         the pass and the plant integrator on process CPU time (a shared machine stretches wall time)
 
     sweep_evaluation_s  the same sweeps given the pass's d^s series (tuning.tune(replays=...)): what a sweep
                     adds to the one pass it needs
@@ -92,12 +93,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         simulate_kernel(x0, u[:10], modes[:10], cfg.sample_period, cfg.substeps, p)
         # Interleaved repetitions, best of each: the machine is shared, load drifts between timings.
         pass_s = sweep50_s = sweep500_s = plant_s = eval50_s = eval500_s = float("inf")
+        pass_cpu = plant_cpu = float("inf")  # process CPU time: what a busy machine does not stretch
         result = None
         for _ in range(args.repeat):
+            c = time.process_time()
             t, _ = _best(lambda: simulate_kernel(x0, u, modes, cfg.sample_period, cfg.substeps, p), 1)
-            plant_s = min(plant_s, t)
+            plant_s, plant_cpu = min(plant_s, t), min(plant_cpu, time.process_time() - c)
+            c = time.process_time()
             t, _ = _best(lambda: tuning.replay(rec, cfg, plant), 1)
-            pass_s = min(pass_s, t)
+            pass_s, pass_cpu = min(pass_s, t), min(pass_cpu, time.process_time() - c)
             t, result = _best(lambda: sweep(k50), 1)
             sweep50_s = min(sweep50_s, t)
             t, _ = _best(lambda: sweep(k500), 1)
@@ -120,6 +124,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "read_plus_pass_realtime_factor": round(recorded / (read_s + pass_ref), 1),
         "read_realtime_factor": round(recorded / read_s, 1),
         "plant_integrator_realtime_factor": round(recorded / plant_s, 1),
+        "pass_cpu_realtime_factor": round(recorded / pass_cpu, 1),
+        "plant_integrator_cpu_realtime_factor": round(recorded / plant_cpu, 1),
         "pass_over_plant_integrator": round(pass_ref / plant_s, 3),
         "kappas": args.kappas,
         "sweep_s": round(sweep50_s, 4),
