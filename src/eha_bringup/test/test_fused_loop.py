@@ -196,7 +196,7 @@ def test_fault_terms_equal_the_injector() -> None:
 
 
 def test_unknown_parameters_and_kinds_are_refused_by_name() -> None:
-    from eha_bringup.graph.run import graph_params
+    from eha_bringup.scenario.definition import graph_params
 
     sc = load_scenario("additive_sine")
     params = graph_params(sc, "ftc_on", "lockstep", 1.0, None)

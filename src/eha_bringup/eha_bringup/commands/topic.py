@@ -1,6 +1,6 @@
 """`eha topic list | echo | hz | info`: inspect topics of the live graph (there is no ros2cli here).
 
-Subscriptions match the publishers' QoS (graph_qos.matching_qos): a best-effort publisher gets a
+Subscriptions match the publishers' QoS (bag.qos.matching_qos): a best-effort publisher gets a
 best-effort subscriber, a latched (transient-local) one a transient-local subscriber.
 ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are taken from the environment.
 """

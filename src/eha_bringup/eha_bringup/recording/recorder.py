@@ -6,7 +6,7 @@ with rosbags' Writer. Topics and their types are discovered on the live graph an
 (serialized) mode and the received CDR bytes are written unchanged: rclpy's serialize_message pads
 empty sequences with uninitialised bytes that rosbags' deserializer rejects, so re-serialising is unsafe.
 
-QoS: the subscription matches the publishers found (graph_qos.matching_qos, the rosbag2 rule) and the
+QoS: the subscription matches the publishers found (bag.qos.matching_qos, the rosbag2 rule) and the
 publishers' offered profiles are stored in the metadata (`offered_qos_profiles`, rosbag2's v9 YAML form).
 
 Durability: rosbags keeps the open MCAP chunk in memory; `flush()` (every `flush_period` s) closes the

@@ -490,7 +490,7 @@ def run_fused(
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> LoopLog:
     """`closed_loop.run_inprocess` through the fused loop: the same arguments, the same LoopLog."""
-    from eha_bringup.graph.run import graph_params
+    from eha_bringup.scenario.definition import graph_params
 
     duration = scenario.duration if duration is None else float(duration)
     params = graph_params(scenario, variant, "lockstep", duration, overrides)
