@@ -5,8 +5,8 @@ The observer node (in this process, on the play process's domain) processes samp
 messages and the command of k-1 are in (lockstep, eha_observer.sample_sync); the player sends sample k's
 sensors and command 2 ms apart (rate 0.5). Sensor topics are best effort: the test records which samples
 the node processed complete and compares d^s on every stamp up to the first incomplete one (a lost message
-changes the filter's state from there on); with nothing lost that is every sample, and the window must reach
-past the fault."""
+changes the filter's state from there on); with nothing lost that is every sample. Whatever was lost, the
+node's d^s must equal the EKBUIO core's fed the inputs the node processed, on every sample, past the fault."""
 
 from __future__ import annotations
 
@@ -22,6 +22,8 @@ from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.cli import main
 from eha_bringup.graph.testing import eha, ros_env
 from eha_common import testing, topics
+from eha_observer.config import ObserverConfig
+from eha_observer.ekbuio import make_observer
 from eha_observer.observer_node import ObserverNode
 from eha_plant_sim.faults import StepFault
 
@@ -65,10 +67,12 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
 
         peer.create_subscription(JointState, topics.FAULT_ESTIMATE, on_fault, topics.RELIABLE_QOS)
         processed: list[tuple[int, bool]] = []  # (stamp, complete: all four parts and the real command)
+        inputs: list[tuple[np.ndarray, np.ndarray, float]] = []  # what the node fed its observer, per sample
         real_process = node._process
 
         def spy(a):  # type: ignore[no-untyped-def]
             processed.append((a.stamp_ns, bool(a.valid.all()) and not a.command_missing))
+            inputs.append((np.array(a.y, dtype=float), np.array(a.valid, dtype=bool), float(a.voltage)))
             real_process(a)
 
         node._process = spy  # type: ignore[method-assign]
@@ -85,15 +89,25 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
             node.destroy_node()
             peer.destroy_node()
     assert processed, play.text()
+    # Whatever the transport lost or reordered: the node's d^s is the EKBUIO core's fed exactly the inputs the
+    # node processed (parts present, the voltage it used), on every processed sample, past the fault.
+    stamps = [s for s, _ in processed]
+    core = make_observer(ObserverConfig.from_config({"calibration_time": CAL})).run(
+        np.array([y for y, _, _ in inputs]), np.array([u for _, _, u in inputs]), np.array([v for _, v, _ in inputs])
+    )
+    assert stamps == sorted(stamps) and all(s in live for s in stamps), "every processed sample is published"
+    np.testing.assert_array_equal(np.array([live[s] for s in stamps]), core.sensor_fault)
+    after = [i for i, s in enumerate(stamps) if s >= FAULT_AT_S * NS]
+    assert stamps[-1] >= FAULT_AT_S * NS + 100_000_000 and np.max(np.abs(core.sensor_fault[after])) > 0.04
     incomplete = [s for s, ok in processed if not ok]
     upto = incomplete[0] if incomplete else max(offline) + 1
     compared = [s for s in live if s < upto]
     print(f"compared {len(compared)} of {N} samples; node sync counters: {node.sync.counters}")
-    # The comparison must cover the fault (onset 1.5 s) and d^s's response to it, 0.1 s on.
-    assert compared and max(compared) >= FAULT_AT_S * NS + 100_000_000, (
-        f"compared window ends before the fault: first incomplete sample at {upto / NS} s"
-    )
+    # ... and the same d^s as `eha tune`'s offline replay of the bag on every stamp up to the first incomplete
+    # sample (from there on a lost or late message changed the node's inputs; the comparison above covers the
+    # rest of the run, fault included). With nothing lost that is every sample.
+    assert compared, f"first incomplete sample at {upto / NS} s"
     diff = max(abs(live[s] - offline[s]) for s in compared)
     assert diff <= 1e-9
-    # ... and d^s moved there by about the fault's 50 mm.
-    assert max(abs(live[s]) for s in compared if s >= FAULT_AT_S * NS) > 0.04
+    if not incomplete:
+        assert max(abs(live[s]) for s in compared if s >= FAULT_AT_S * NS) > 0.04
