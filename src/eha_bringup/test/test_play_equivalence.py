@@ -10,6 +10,7 @@ node's d^s must equal the EKBUIO core's fed the inputs the node processed, on ev
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -67,12 +68,12 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
 
         peer.create_subscription(JointState, topics.FAULT_ESTIMATE, on_fault, topics.RELIABLE_QOS)
         processed: list[tuple[int, bool]] = []  # (stamp, complete: all four parts and the real command)
-        inputs: list[tuple[np.ndarray, np.ndarray, float]] = []  # what the node fed its observer, per sample
+        inputs: list[tuple[np.ndarray, np.ndarray, float, bool]] = []  # what the node fed its observer, per sample
         real_process = node._process
 
         def spy(a):  # type: ignore[no-untyped-def]
             processed.append((a.stamp_ns, bool(a.valid.all()) and not a.command_missing))
-            inputs.append((np.array(a.y, dtype=float), np.array(a.valid, dtype=bool), float(a.voltage)))
+            inputs.append((np.array(a.y, dtype=float), np.array(a.valid, dtype=bool), float(a.voltage), a.initialise))
             real_process(a)
 
         node._process = spy  # type: ignore[method-assign]
@@ -92,13 +93,21 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
     # Whatever the transport lost or reordered: the node's d^s is the EKBUIO core's fed exactly the inputs the
     # node processed (parts present, the voltage it used), on every processed sample, past the fault.
     stamps = [s for s, _ in processed]
-    core = make_observer(ObserverConfig.from_config({"calibration_time": CAL})).run(
-        np.array([y for y, _, _ in inputs]), np.array([u for _, _, u in inputs]), np.array([v for _, v, _ in inputs])
-    )
+    # A stream restart (a stamp far off the grid: the player re-sent or the node stalled) re-initialises the
+    # observer there, with a new calibration: one core run per stretch between (re-)initialisations.
+    starts = [i for i, (_, _, _, init) in enumerate(inputs) if init] + [len(inputs)]
+    assert starts[0] == 0
+    cfg = ObserverConfig.from_config({"calibration_time": CAL})
+    parts = []
+    for a, b in itertools.pairwise(starts):
+        seg = inputs[a:b]
+        y, v, u = (np.array([x[i] for x in seg]) for i in (0, 1, 2))
+        parts.append(make_observer(cfg).run(y, u, v).sensor_fault)
+    core_d = np.concatenate(parts)
     assert stamps == sorted(stamps) and all(s in live for s in stamps), "every processed sample is published"
-    np.testing.assert_array_equal(np.array([live[s] for s in stamps]), core.sensor_fault)
+    np.testing.assert_array_equal(np.array([live[s] for s in stamps]), core_d)
     after = [i for i, s in enumerate(stamps) if s >= FAULT_AT_S * NS]
-    assert stamps[-1] >= FAULT_AT_S * NS + 100_000_000 and np.max(np.abs(core.sensor_fault[after])) > 0.04
+    assert stamps[-1] >= FAULT_AT_S * NS + 100_000_000 and np.max(np.abs(core_d[after])) > 0.04
     incomplete = [s for s, ok in processed if not ok]
     upto = incomplete[0] if incomplete else max(offline) + 1
     compared = [s for s in live if s < upto]
