@@ -2,7 +2,8 @@
 
 - observer killed (lockstep): the switch falls back to the sensor (rule 10) and says so, `eha run` names the
   dead node and exits 1, the bag is complete up to the kill;
-- controller killed (realtime): the plant's watchdog holds within its 50 ms contract (measured, printed);
+- controller killed (realtime): the plant's watchdog holds within its 50 ms contract of the controller's last
+  command, nothing commanded after the hold, and the hold at most 50 ms + the measured transport lag after the kill;
 - SIGINT / SIGTERM to `eha run`: every received message is in the bag, which rosbags and the mcap reader open;
 - SIGKILL of `eha run`: no node outlives it, and `eha record --recover` restores the run bag.
 """
