@@ -5,11 +5,12 @@ The observer node (in this process, on the play process's domain) processes samp
 messages and the command of k-1 are in (lockstep, eha_observer.sample_sync); the player sends sample k's
 sensors and command 2 ms apart (rate 0.5). Sensor topics are best effort: the test records which samples
 the node processed complete and compares d^s on every stamp up to the first incomplete one (a lost message
-changes the filter's state from there on); with nothing lost that is every sample, and the window must reach
-past the fault."""
+changes the filter's state from there on); with nothing lost that is every sample. Whatever was lost, the
+node's d^s must equal the EKBUIO core's fed the inputs the node processed, on every sample, past the fault."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,8 @@ from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.cli import main
 from eha_bringup.graph.testing import eha, ros_env
 from eha_common import testing, topics
+from eha_observer.config import ObserverConfig
+from eha_observer.ekbuio import make_observer
 from eha_observer.observer_node import ObserverNode
 from eha_plant_sim.faults import StepFault
 
@@ -65,10 +68,12 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
 
         peer.create_subscription(JointState, topics.FAULT_ESTIMATE, on_fault, topics.RELIABLE_QOS)
         processed: list[tuple[int, bool]] = []  # (stamp, complete: all four parts and the real command)
+        inputs: list[tuple[np.ndarray, np.ndarray, float, bool]] = []  # what the node fed its observer, per sample
         real_process = node._process
 
         def spy(a):  # type: ignore[no-untyped-def]
             processed.append((a.stamp_ns, bool(a.valid.all()) and not a.command_missing))
+            inputs.append((np.array(a.y, dtype=float), np.array(a.valid, dtype=bool), float(a.voltage), a.initialise))
             real_process(a)
 
         node._process = spy  # type: ignore[method-assign]
@@ -85,15 +90,33 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
             node.destroy_node()
             peer.destroy_node()
     assert processed, play.text()
+    # Whatever the transport lost or reordered: the node's d^s is the EKBUIO core's fed exactly the inputs the
+    # node processed (parts present, the voltage it used), on every processed sample, past the fault.
+    stamps = [s for s, _ in processed]
+    # A stream restart (a stamp far off the grid: the player re-sent or the node stalled) re-initialises the
+    # observer there, with a new calibration: one core run per stretch between (re-)initialisations.
+    starts = [i for i, (_, _, _, init) in enumerate(inputs) if init] + [len(inputs)]
+    assert starts[0] == 0
+    cfg = ObserverConfig.from_config({"calibration_time": CAL})
+    parts = []
+    for a, b in itertools.pairwise(starts):
+        seg = inputs[a:b]
+        y, v, u = (np.array([x[i] for x in seg]) for i in (0, 1, 2))
+        parts.append(make_observer(cfg).run(y, u, v).sensor_fault)
+    core_d = np.concatenate(parts)
+    assert stamps == sorted(stamps) and all(s in live for s in stamps), "every processed sample is published"
+    np.testing.assert_array_equal(np.array([live[s] for s in stamps]), core_d)
+    after = [i for i, s in enumerate(stamps) if s >= FAULT_AT_S * NS]
+    assert stamps[-1] >= FAULT_AT_S * NS + 100_000_000 and np.max(np.abs(core_d[after])) > 0.04
     incomplete = [s for s, ok in processed if not ok]
     upto = incomplete[0] if incomplete else max(offline) + 1
     compared = [s for s in live if s < upto]
     print(f"compared {len(compared)} of {N} samples; node sync counters: {node.sync.counters}")
-    # The comparison must cover the fault (onset 1.5 s) and d^s's response to it, 0.1 s on.
-    assert compared and max(compared) >= FAULT_AT_S * NS + 100_000_000, (
-        f"compared window ends before the fault: first incomplete sample at {upto / NS} s"
-    )
+    # ... and the same d^s as `eha tune`'s offline replay of the bag on every stamp up to the first incomplete
+    # sample (from there on a lost or late message changed the node's inputs; the comparison above covers the
+    # rest of the run, fault included). With nothing lost that is every sample.
+    assert compared, f"first incomplete sample at {upto / NS} s"
     diff = max(abs(live[s] - offline[s]) for s in compared)
     assert diff <= 1e-9
-    # ... and d^s moved there by about the fault's 50 mm.
-    assert max(abs(live[s]) for s in compared if s >= FAULT_AT_S * NS) > 0.04
+    if not incomplete:
+        assert max(abs(live[s]) for s in compared if s >= FAULT_AT_S * NS) > 0.04
