@@ -1,0 +1,239 @@
+"""Campaign planning: the spec's axes expanded into runs, each keyed by the hash of its full parameter set.
+
+A run is one closed-loop simulation: every node's complete flat parameter mapping (config/*.yaml defaults,
+then the spec's `params`, then the run's axis values), the duration and the evaluation settings (kappa x
+persistence grid, transient, fault window). Its key is the SHA-256 of that set written as canonical JSON
+(sorted keys, shortest round-trip floats) together with RESULT_FORMAT, so any change of a default file, of
+an axis value or of the evaluation gives a new key, and the same spec always gives the same keys.
+
+Grid sampling runs, per fault class, the product magnitude x onset x reference x controller x mismatch x seed
+x FTC (mismatch: the product of the groups' scale levels, or `one_at_a_time`: nominal plus each group off
+nominal alone). Random sampling draws `runs` configurations, configuration i from its own generator
+SeedSequence([campaign seed, i]) in a fixed order (class, magnitude, onset, reference, controller, mismatch
+groups, seed), so run i does not change when `runs` grows. Every configuration runs once per FTC setting
+(the pairs give the RMSE ratio with and without FTC); `config_id` names the pair.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from eha_bringup.campaign.errors import SpecError
+from eha_bringup.campaign.spec import NO_FAULT, CampaignSpec, FaultClass
+
+RESULT_FORMAT = 1  # bump when a run's stored record changes meaning: every run is then recomputed
+FAULT_NAME = "campaign_fault"  # the injector's name of the run's fault (faults.names)
+
+
+@dataclass(frozen=True)
+class Config:
+    """One point of the axes, before the FTC pairing."""
+
+    fault: FaultClass
+    magnitude: float  # NaN without a size
+    onset: float  # s; inf without a fault
+    reference: str
+    controller: str
+    mismatch: tuple[float, ...]  # per spec.mismatch group
+    seed: int
+
+
+@dataclass(frozen=True)
+class Run:
+    index: int
+    config_id: int
+    key: str
+    axes: Mapping[str, Any]  # the run's axis values (table columns)
+    task: Mapping[str, Any]  # what the worker needs: params, duration, evaluation
+
+
+def canonical_json(obj: Any) -> str:
+    """Deterministic JSON (sorted keys, no spaces; tuples as lists; inf / nan as JSON's Infinity / NaN)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_default)
+
+
+def _default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    raise TypeError(f"not serialisable: {type(o).__name__}")
+
+
+def run_key(task: Mapping[str, Any]) -> str:
+    return hashlib.sha256(canonical_json({"format": RESULT_FORMAT, "task": task}).encode()).hexdigest()
+
+
+def _mismatch_levels(spec: CampaignSpec) -> list[tuple[float, ...]]:
+    grids = [g.scale.grid(spec.seed) for g in spec.mismatch]
+    if not grids:
+        return [()]
+    if spec.mismatch_design == "product":
+        return [tuple(float(x) for x in c) for c in itertools.product(*grids)]
+    nominal = tuple(1.0 for _ in grids)
+    out = [nominal]
+    for i, levels in enumerate(grids):
+        for v in levels:
+            c = list(nominal)
+            c[i] = float(v)
+            if tuple(c) not in out:
+                out.append(tuple(c))
+    return out
+
+
+def _grid_configs(spec: CampaignSpec) -> Iterator[Config]:
+    mism = _mismatch_levels(spec)
+    seeds = spec.seeds.grid(spec.seed)
+    for f in spec.faults:
+        mags = f.magnitude.grid(spec.seed) if f.magnitude is not None else (math.nan,)
+        onsets = f.onset.grid(spec.seed) if f.onset is not None else (math.inf,)
+        refs = (f.reference,) if f.reference is not None else spec.reference_axis
+        for m, o, r, c, mm, s in itertools.product(mags, onsets, refs, spec.controllers, mism, seeds):
+            yield Config(f, float(m), float(o), r, c, mm, int(s))
+
+
+def _random_configs(spec: CampaignSpec) -> Iterator[Config]:
+    weights = np.array([f.weight for f in spec.faults])
+    weights = weights / weights.sum()
+    for i in range(spec.runs):
+        rng = np.random.default_rng(np.random.SeedSequence([spec.seed, i]))
+        f = spec.faults[int(rng.choice(len(spec.faults), p=weights))]
+        m = float(f.magnitude.draw(rng)) if f.magnitude is not None else math.nan
+        o = float(f.onset.draw(rng)) if f.onset is not None else math.inf
+        r = (
+            f.reference
+            if f.reference is not None
+            else str(spec.reference_axis[int(rng.integers(len(spec.reference_axis)))])
+        )
+        c = str(spec.controllers[int(rng.integers(len(spec.controllers)))])
+        mm = tuple(float(g.scale.draw(rng)) for g in spec.mismatch)
+        s = int(spec.seeds.draw(rng))
+        yield Config(f, m, o, r, c, mm, s)
+
+
+def node_params(spec: CampaignSpec, cfg: Config, ftc: bool) -> dict[str, dict[str, Any]]:
+    """Every node's full flat parameters of one run (defaults, spec params, axes; lockstep, stop at duration)."""
+    from eha_bringup.graph.run import graph_params
+    from eha_bringup.scenario.definition import Scenario
+
+    sections: dict[str, dict[str, Any]] = {n: dict(v) for n, v in spec.params.items()}
+    plant = sections.setdefault("plant_sim", {})
+    plant["seed"] = cfg.seed
+    f = cfg.fault
+    if f.kind == NO_FAULT:
+        plant["faults.names"] = []
+    else:
+        base = f"faults.{FAULT_NAME}."
+        plant["faults.names"] = [FAULT_NAME]
+        plant[base + "kind"] = f.kind
+        plant[base + "sensor"] = f.sensor
+        plant[base + "start"] = cfg.onset
+        plant[base + "end"] = f.end
+        if f.magnitude_key is not None:
+            plant[base + f.magnitude_key] = cfg.magnitude
+        for k, v in f.keys.items():
+            plant[base + k] = v
+    ctl = sections.setdefault("controller", {})
+    ctl.update(spec.references[cfg.reference])
+    if cfg.controller != "configured":
+        ctl["controller_type"] = cfg.controller
+    sections.setdefault("ftc_switch", {})["enabled"] = bool(ftc)
+    scenario = Scenario(spec.name, spec.path, spec.description, spec.duration, cfg.seed, sections)
+    params = graph_params(scenario, "default", "lockstep", spec.duration, None)
+    for group, scale in zip(spec.mismatch, cfg.mismatch, strict=True):
+        for name in group.params:
+            params["plant_sim"][name] = float(params["plant_sim"][name]) * scale
+    return params
+
+
+def _axes(spec: CampaignSpec, cfg: Config, ftc: bool) -> dict[str, Any]:
+    f = cfg.fault
+    axes: dict[str, Any] = {
+        "seed": cfg.seed,
+        "fault_class": f.name,
+        "fault_kind": f.kind,
+        "fault_sensor": f.sensor if f.kind != NO_FAULT else "",
+        "fault_magnitude": cfg.magnitude,
+        "fault_onset_s": cfg.onset,
+        "reference": cfg.reference,
+        "controller": cfg.controller,
+        "ftc": bool(ftc),
+    }
+    for g, s in zip(spec.mismatch, cfg.mismatch, strict=True):
+        axes[f"mismatch_{g.name}"] = s
+    return axes
+
+
+def evaluation(spec: CampaignSpec) -> dict[str, Any]:
+    return {
+        "kappas": list(spec.detector.kappas),
+        "persistence": list(spec.detector.persistence),
+        "transient_s": spec.transient,
+    }
+
+
+def plan(spec: CampaignSpec, validate: bool = True) -> list[Run]:
+    """Every run of the campaign, in a fixed order (module docstring); parameters checked by the node schemas."""
+    configs = _grid_configs(spec) if spec.sampling == "grid" else _random_configs(spec)
+    ev = evaluation(spec)
+    runs: list[Run] = []
+    checked: set[str] = set()
+    keys: dict[str, int] = {}
+    for cid, cfg in enumerate(configs):
+        for ftc in spec.ftc:
+            params = node_params(spec, cfg, ftc)
+            if validate:
+                # Schemas are checked once per distinct plant / controller section (seed and FTC aside).
+                sig = canonical_json(
+                    {
+                        "p": {k: v for k, v in params["plant_sim"].items() if k != "seed"},
+                        "c": params["controller"],
+                        "o": params["observer"],
+                    }
+                )
+                if sig not in checked:
+                    check_params(params, f"run {len(runs)} ({_describe(_axes(spec, cfg, ftc))})")
+                    checked.add(sig)
+            fault = {
+                "onset_s": cfg.onset,
+                "end_s": cfg.fault.end if cfg.fault.kind != NO_FAULT else math.inf,
+                "kind": cfg.fault.kind,
+            }
+            task = {"params": params, "duration": spec.duration, "evaluation": ev, "fault": fault}
+            key = run_key(task)
+            if key in keys:
+                raise SpecError(
+                    f"campaign spec {spec.path}: runs {keys[key]} and {len(runs)} have the same parameters "
+                    "(a level is listed twice, or a random draw repeated a grid point)"
+                )
+            keys[key] = len(runs)
+            runs.append(Run(len(runs), cid, key, _axes(spec, cfg, ftc), task))
+    return runs
+
+
+def _describe(axes: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in axes.items())
+
+
+def check_params(params: Mapping[str, Mapping[str, Any]], what: str) -> None:
+    """The node schemas' start-up checks (as ClosedLoop / the nodes apply them); SpecError naming the run."""
+    from eha_belbic.config import SCHEMA as CONTROLLER_SCHEMA
+    from eha_common.errors import EhaError
+    from eha_ftc_switch.config import SCHEMA as SWITCH_SCHEMA
+    from eha_observer.config import SCHEMA as OBSERVER_SCHEMA
+    from eha_plant_sim import plant_schema
+
+    try:
+        schema, filled = plant_schema.prepare(dict(params["plant_sim"]))
+        schema.validate(filled)
+        OBSERVER_SCHEMA.validate(params["observer"])
+        SWITCH_SCHEMA.validate(params["ftc_switch"])
+        CONTROLLER_SCHEMA.validate(params["controller"])
+    except EhaError as exc:
+        raise SpecError(f"{what}: {exc}") from None
