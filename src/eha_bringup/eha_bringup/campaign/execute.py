@@ -157,11 +157,17 @@ def evaluate(trace: RunTrace, ev: Mapping[str, Any], fault: Mapping[str, Any]) -
 
 def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """The Dask task of one run (worker side): simulate, evaluate, time it."""
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), time.process_time()
     trace = simulate(task["params"], float(task["duration"]))
     sim_s = time.perf_counter() - start
     record = evaluate(trace, task["evaluation"], task["fault"])
-    record["timing"] = {"simulate_s": sim_s, "total_s": time.perf_counter() - start, "pid": os.getpid()}
+    # Wall time grows with the load of the machine; the task's CPU time is its cost on one core.
+    record["timing"] = {
+        "simulate_s": sim_s,
+        "total_s": time.perf_counter() - start,
+        "cpu_s": time.process_time() - cpu0,
+        "pid": os.getpid(),
+    }
     return record
 
 

@@ -117,38 +117,50 @@ def _random_configs(spec: CampaignSpec) -> Iterator[Config]:
         yield Config(f, m, o, r, c, mm, s)
 
 
-def node_params(spec: CampaignSpec, cfg: Config, ftc: bool) -> dict[str, dict[str, Any]]:
-    """Every node's full flat parameters of one run (defaults, spec params, axes; lockstep, stop at duration)."""
+def base_params(spec: CampaignSpec) -> dict[str, dict[str, Any]]:
+    """Every node's flat parameters before the axes: config/*.yaml defaults, the spec's `params`, lockstep,
+    the plant stopping at the run's duration (the layers of `eha run`, eha_bringup.graph.run.graph_params)."""
     from eha_bringup.graph.run import graph_params
     from eha_bringup.scenario.definition import Scenario
 
-    sections: dict[str, dict[str, Any]] = {n: dict(v) for n, v in spec.params.items()}
-    plant = sections.setdefault("plant_sim", {})
+    sections = {n: dict(v) for n, v in spec.params.items()}
+    seed = int(sections.get("plant_sim", {}).get("seed", 0))
+    scenario = Scenario(spec.name, spec.path, spec.description, spec.duration, seed, sections)
+    return graph_params(scenario, "default", "lockstep", spec.duration, None)
+
+
+def node_params(
+    spec: CampaignSpec, cfg: Config, ftc: bool, base: Mapping[str, Mapping[str, Any]] | None = None
+) -> dict[str, dict[str, Any]]:
+    """Every node's full flat parameters of one run: `base_params`, then the run's axis values."""
+    base = base_params(spec) if base is None else base
+    params = {n: dict(v) for n, v in base.items()}
+    plant = params["plant_sim"]
     plant["seed"] = cfg.seed
     f = cfg.fault
+    for k in [k for k in plant if k.startswith("faults.")]:
+        del plant[k]  # the run's fault replaces any configured one
     if f.kind == NO_FAULT:
         plant["faults.names"] = []
     else:
-        base = f"faults.{FAULT_NAME}."
+        prefix = f"faults.{FAULT_NAME}."
         plant["faults.names"] = [FAULT_NAME]
-        plant[base + "kind"] = f.kind
-        plant[base + "sensor"] = f.sensor
-        plant[base + "start"] = cfg.onset
-        plant[base + "end"] = f.end
+        plant[prefix + "kind"] = f.kind
+        plant[prefix + "sensor"] = f.sensor
+        plant[prefix + "start"] = cfg.onset
+        plant[prefix + "end"] = f.end
         if f.magnitude_key is not None:
-            plant[base + f.magnitude_key] = cfg.magnitude
+            plant[prefix + f.magnitude_key] = cfg.magnitude
         for k, v in f.keys.items():
-            plant[base + k] = v
-    ctl = sections.setdefault("controller", {})
+            plant[prefix + k] = v
+    ctl = params["controller"]
     ctl.update(spec.references[cfg.reference])
     if cfg.controller != "configured":
         ctl["controller_type"] = cfg.controller
-    sections.setdefault("ftc_switch", {})["enabled"] = bool(ftc)
-    scenario = Scenario(spec.name, spec.path, spec.description, spec.duration, cfg.seed, sections)
-    params = graph_params(scenario, "default", "lockstep", spec.duration, None)
+    params["ftc_switch"]["enabled"] = bool(ftc)
     for group, scale in zip(spec.mismatch, cfg.mismatch, strict=True):
         for name in group.params:
-            params["plant_sim"][name] = float(params["plant_sim"][name]) * scale
+            plant[name] = float(base["plant_sim"][name]) * scale
     return params
 
 
@@ -182,12 +194,13 @@ def plan(spec: CampaignSpec, validate: bool = True) -> list[Run]:
     """Every run of the campaign, in a fixed order (module docstring); parameters checked by the node schemas."""
     configs = _grid_configs(spec) if spec.sampling == "grid" else _random_configs(spec)
     ev = evaluation(spec)
+    base = base_params(spec)
     runs: list[Run] = []
     checked: set[str] = set()
     keys: dict[str, int] = {}
     for cid, cfg in enumerate(configs):
         for ftc in spec.ftc:
-            params = node_params(spec, cfg, ftc)
+            params = node_params(spec, cfg, ftc, base)
             if validate:
                 # Schemas are checked once per distinct plant / controller section (seed and FTC aside).
                 sig = canonical_json(

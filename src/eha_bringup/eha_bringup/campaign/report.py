@@ -66,7 +66,8 @@ def run_campaign(
     records = [store.get(r.key) for r in runs]
     cols = table_rows(runs, records, spec.detector.kappas)
     files["table.parquet"] = write_table(out / "table.parquet", cols)
-    core_s = sum(float(r["timing"]["total_s"]) for r in records)
+    core_s = sum(float(r["timing"].get("cpu_s", r["timing"]["total_s"])) for r in records)
+    wall_task_s = sum(float(r["timing"]["total_s"]) for r in records)
     sim_s = sum(float(r["timing"]["simulate_s"]) for r in records)
     timing = {
         "planned": report.planned,
@@ -75,8 +76,9 @@ def run_campaign(
         "wall_s": report.wall_s,
         "workers": report.workers,
         "scheduler": report.scheduler,
-        "task_core_s": core_s,
-        "simulate_core_s": sim_s,
+        "task_core_s": core_s,  # CPU seconds of the tasks (their cost on one core, whatever the load)
+        "task_wall_s": wall_task_s,
+        "simulate_wall_s": sim_s,
         "runs_per_core_s": len(runs) / core_s if core_s > 0 else None,
         "sim_seconds_per_run": spec.duration,
         "realtime_factor_per_core": len(runs) * spec.duration / core_s if core_s > 0 else None,
