@@ -6,7 +6,8 @@ parameter set (eha_bringup.campaign.plan), so a run whose parameters changed is 
 one. Floats are written with Python's shortest round-trip repr: a record read back is bit-identical.
 
 The table (`table.parquet`, pyarrow) has one row per run x persistence x kappa: the run's axes, its metrics
-and the detector figures of that setting. It holds only what the spec determines (no timings, no worker
+and the detector figures of that setting; a missing value (no detection: `delay_s`, no fault: `fault_magnitude`,
+no RMSE window) is a null. It holds only what the spec determines (no timings, no worker
 names): the same spec gives the same table on any cluster, in any completion order.
 """
 
@@ -81,8 +82,12 @@ METRIC_COLUMNS = (
 )
 
 
-def _f(x: Any) -> float:
-    return math.nan if x is None else float(x)
+def _f(x: Any) -> float | None:
+    """A float cell; missing (None or NaN) is a Parquet null (nulls compare equal, NaNs do not)."""
+    if x is None:
+        return None
+    v = float(x)
+    return None if math.isnan(v) else v
 
 
 def table_rows(runs: Sequence[Run], records: Iterable[Mapping[str, Any]], kappas: Sequence[float]) -> dict[str, list]:
@@ -103,7 +108,7 @@ def table_rows(runs: Sequence[Run], records: Iterable[Mapping[str, Any]], kappas
                 add("config_id", run.config_id)
                 add("key", run.key)
                 for k, v in run.axes.items():
-                    add(k, v)
+                    add(k, _f(v) if isinstance(v, float) else v)
                 add("fault_size_m", _f(rec["fault_size_m"]))
                 add("has_fault", bool(rec["has_fault"]))
                 add("detectable", bool(rec["detectable"]))
@@ -117,7 +122,7 @@ def table_rows(runs: Sequence[Run], records: Iterable[Mapping[str, Any]], kappas
                 add("false_alarms", int(fa[ki]))
                 add("flagged_ff", int(fl[ki]))
                 delay = _f(dl[ki])
-                add("detected", bool(rec["detectable"]) and math.isfinite(delay))
+                add("detected", bool(rec["detectable"]) and delay is not None)
                 add("delay_s", delay)
     return cols
 

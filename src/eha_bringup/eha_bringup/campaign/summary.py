@@ -41,7 +41,14 @@ POISSON_ZERO_95 = -math.log(0.05)  # no alarm in T h shows rate < 3/T at 95 % (o
 
 
 def _arrays(cols: Mapping[str, Sequence[Any]]) -> dict[str, np.ndarray]:
-    return {k: np.asarray(v) for k, v in cols.items()}
+    """Columns as arrays; a numeric column with nulls (None) becomes float with NaN."""
+    out = {}
+    for k, v in cols.items():
+        a = np.asarray(v)
+        if a.dtype == object and all(x is None or isinstance(x, (int, float)) for x in v):
+            a = np.array([math.nan if x is None else float(x) for x in v], dtype=np.float64)
+        out[k] = a
+    return out
 
 
 def _num(x: float) -> float | None:
