@@ -170,7 +170,7 @@ def _trace(d: np.ndarray, dt: float, fault_from: int, cal: int) -> RunTrace:
     z = np.zeros(n)
     series = RunSeries(t, z, z, z + inj, z, z, d, np.zeros(n, dtype=bool), z, inj)
     calibrating = np.arange(n) < cal
-    return RunTrace(t, d, calibrating, np.zeros(n, dtype=bool), series, 0)
+    return RunTrace(t, d, calibrating, np.zeros(n, dtype=bool), series, "synthetic")
 
 
 def test_sweep_matches_the_sample_by_sample_detector() -> None:

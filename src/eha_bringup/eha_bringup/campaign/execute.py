@@ -2,8 +2,9 @@
 
 Worker side (`run_task`, a pure function of the task mapping):
 
-1. `simulate(params, duration)` — the run executor: the in-process closed loop of eha_bringup.scenario.closed_loop
-   (the step-by-step runner, the ROS graph's twin). A faster bit-identical loop replaces it here, in one line.
+1. `simulate(params, duration)` — the run executor: the fused compiled closed loop (eha_bringup.scenario.fused),
+   bit-identical to the step-by-step runner eha_bringup.scenario.closed_loop (the ROS graph's twin), which
+   runs what the fused loop does not reproduce.
 2. Evidence from the run's own d^s series (labels from the spec, not guessed): fault-free samples are the
    observer's estimates after its start-up calibration and before the fault onset (after its end + 0.5 s for a
    fault that ends); the fault episode is [onset, end of run) (or until end + 0.5 s).
@@ -55,22 +56,34 @@ class RunTrace:
     calibrating: BoolArray  # observer start-up calibration (d^s pinned at 0)
     flag: BoolArray  # the run's own detector flag
     series: Any  # eha_bringup.results.metrics.RunSeries
-    failures: int  # observer resets
+    runner: str  # 'fused' | 'stepwise' (the same numbers; recorded with the timing only)
 
 
 def simulate(params: Mapping[str, Mapping[str, Any]], duration: float) -> RunTrace:
-    """The run executor: one closed-loop run of `duration` s with the nodes' flat parameters."""
-    from eha_bringup.scenario.closed_loop import ClosedLoop
+    """The run executor: one closed-loop run of `duration` s with the nodes' flat parameters.
 
-    loop = ClosedLoop(params)
-    log = loop.run(duration)
+    The fused compiled loop (eha_bringup.scenario.fused, bit-identical to the step-by-step runner); a run it
+    does not reproduce (UnsupportedByFusedError names why) goes through the step-by-step ClosedLoop."""
+    from eha_bringup.scenario.closed_loop import ClosedLoop
+    from eha_bringup.scenario.fused import FusedLoop, UnsupportedByFusedError
+
+    try:
+        fused: FusedLoop | None = FusedLoop(params)
+    except UnsupportedByFusedError:
+        fused = None
+    if fused is not None:
+        loop = fused.loop
+        log = fused.run(duration)
+    else:
+        loop = ClosedLoop(params)
+        log = loop.run(duration)
     d = log.estimate[:, 5]
     processed = np.isfinite(log.estimate[:, 1])
     cal_steps = loop.observer.config.calibration_steps
     calibrating = np.zeros(d.shape, dtype=np.bool_)
     for a, b in _runs(processed):
-        calibrating[a : min(a + cal_steps, b)] = True  # every (re-)initialisation calibrates again
-    return RunTrace(log.t, d, calibrating, log.flag, log.series(), int(loop.supervised.failures))
+        calibrating[a : min(a + cal_steps, b)] = True  # the start-up calibration of each stream
+    return RunTrace(log.t, d, calibrating, log.flag, log.series(), "fused" if fused is not None else "stepwise")
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
@@ -141,7 +154,6 @@ def evaluate(trace: RunTrace, ev: Mapping[str, Any], fault: Mapping[str, Any]) -
         "own_delay_s": _num(m.detection_delay_s),
         "own_false_alarms": int(m.false_alarms_before_fault),
         "own_first_flag_s": float(t[own[0]]) if own.size else None,
-        "observer_failures": trace.failures,
     }
     return {
         "has_fault": bool(has_fault),
@@ -167,6 +179,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
         "total_s": time.perf_counter() - start,
         "cpu_s": time.process_time() - cpu0,
         "pid": os.getpid(),
+        "runner": trace.runner,
     }
     return record
 

@@ -29,7 +29,7 @@ import numpy as np
 from eha_bringup.campaign.errors import SpecError
 from eha_bringup.campaign.spec import NO_FAULT, CampaignSpec, FaultClass
 
-RESULT_FORMAT = 1  # bump when a run's stored record changes meaning: every run is then recomputed
+RESULT_FORMAT = 2  # bump when a run's stored record changes meaning: every run is then recomputed
 FAULT_NAME = "campaign_fault"  # the injector's name of the run's fault (faults.names)
 
 

@@ -78,7 +78,6 @@ METRIC_COLUMNS = (
     "own_delay_s",
     "own_false_alarms",
     "own_first_flag_s",
-    "observer_failures",
 )
 
 
@@ -115,7 +114,7 @@ def table_rows(runs: Sequence[Run], records: Iterable[Mapping[str, Any]], kappas
                 add("fault_free_s", float(rec["fault_free_s"]))
                 for c in METRIC_COLUMNS:
                     v = m[c]
-                    add(c, v if isinstance(v, bool) else _f(v) if c != "observer_failures" else int(v))
+                    add(c, v if isinstance(v, bool) else int(v) if c == "own_false_alarms" else _f(v))
                 add("persistence", int(persistence))
                 add("kappa", float(kappa))
                 add("bound_m", _f(rec["bound_m"][pi]))
