@@ -210,7 +210,10 @@ def execute(
 ) -> ExecutionReport:
     """Compute every run missing from `store` on Dask (module docstring); returns what was done."""
     start = time.perf_counter()
-    todo = [r for r in runs if not store.has(r.key)]
+    # Submitted in key order, a pseudo-random permutation of the plan: the runs stored at any moment are a
+    # random sample of the campaign, so an interrupted campaign's summary (--stored-only) is not biased
+    # towards the first fault class of the spec.
+    todo = sorted((r for r in runs if not store.has(r.key)), key=lambda r: r.key)
     cached = len(runs) - len(todo)
     if not todo:
         return ExecutionReport(len(runs), cached, 0, time.perf_counter() - start, 0, scheduler or "none")

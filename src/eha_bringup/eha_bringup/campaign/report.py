@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from eha_bringup.campaign.errors import CampaignError
 from eha_bringup.campaign.execute import ExecutionReport, execute
 from eha_bringup.campaign.plan import Run, plan
 from eha_bringup.campaign.spec import CampaignSpec, load_spec
@@ -46,7 +47,9 @@ def run_campaign(
     progress: bool = True,
     plot: bool = True,
     on_result: Callable[[Run], None] | None = None,
+    stored_only: bool = False,
 ) -> CampaignResult:
+    """Plan, compute the missing runs (none with `stored_only`: summarise what is stored), write the files."""
     spec = load_spec(spec_path)
     out = Path(out_dir) if out_dir is not None else Path("campaigns") / spec.name
     out.mkdir(parents=True, exist_ok=True)
@@ -60,9 +63,16 @@ def run_campaign(
         json.dumps([{"run": r.index, "config_id": r.config_id, "key": r.key, **r.axes} for r in runs], indent=0)
     )
     store = ResultStore(out)
-    report = execute(
-        runs, store, scheduler=scheduler, workers=workers, retries=retries, progress=progress, on_result=on_result
-    )
+    if stored_only:
+        planned = len(runs)
+        runs = [r for r in runs if store.has(r.key)]
+        if not runs:
+            raise CampaignError(f"--stored-only: no run of {spec.name} is stored in {out}")
+        report = ExecutionReport(planned, len(runs), 0, 0.0, 0, "none (stored runs only)")
+    else:
+        report = execute(
+            runs, store, scheduler=scheduler, workers=workers, retries=retries, progress=progress, on_result=on_result
+        )
     records = [store.get(r.key) for r in runs]
     cols = table_rows(runs, records, spec.detector.kappas)
     files["table.parquet"] = write_table(out / "table.parquet", cols)
@@ -85,7 +95,13 @@ def run_campaign(
     }
     dt = float(runs[0].task["params"]["plant_sim"]["sample_period"])
     summary = summarise(cols, dt, spec.detector.target_false_alarm_rate, [g.name for g in spec.mismatch], timing)
-    summary["campaign"] = {"name": spec.name, "description": spec.description, "duration_s": spec.duration}
+    summary["campaign"] = {
+        "name": spec.name,
+        "description": spec.description,
+        "duration_s": spec.duration,
+        "planned_runs": report.planned,
+        "summarised_runs": len(runs),
+    }
     files["summary.json"] = out / "summary.json"
     files["summary.json"].write_text(json.dumps(summary, indent=1))
     files["summary.md"] = out / "summary.md"

@@ -291,7 +291,14 @@ def _f(x: Any, scale: float = 1.0, digits: int = 3, unit: str = "") -> str:
 
 def format_summary(s: Mapping[str, Any]) -> str:
     """Markdown summary (what `eha campaign` prints and writes to summary.md)."""
+    camp = s.get("campaign") or {}
+    partial = camp.get("planned_runs", s["runs"]) != s["runs"]
     lines = [
+        *(
+            [f"PARTIAL: {s['runs']} of {camp['planned_runs']} planned runs are stored and summarised", ""]
+            if partial
+            else []
+        ),
         f"runs: {s['runs']}  evidence: {s['detector_evidence']} ({s['evidence_runs']} runs, "
         f"{s['fault_free_h']:.3f} h fault-free)",
     ]

@@ -33,6 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--retries", type=int, default=2, help="re-tries of a run that raised (default 2)")
     p.add_argument("--plan", action="store_true", help="only check the spec and print the plan (no run)")
+    p.add_argument(
+        "--stored-only",
+        action="store_true",
+        help="compute nothing: summarise the runs stored so far (e.g. of an interrupted campaign)",
+    )
     p.add_argument("--no-plot", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -68,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         retries=args.retries,
         progress=not args.no_progress and sys.stderr.isatty(),
         plot=not args.no_plot,
+        stored_only=args.stored_only,
     )
     ex = res.execution
     print(
