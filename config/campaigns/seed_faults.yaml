@@ -2,10 +2,11 @@
 # dead sensor (gain ~0) on the saw, Fig 12; degraded gain on the multi-steps, Fig 13), each at three sizes,
 # x 10 noise seeds x the plant's bulk modulus and friction off by +-20 % (one at a time; the observer keeps
 # the nominal model) x FTC on / off, with a kappa x persistence sweep of the detector on every run's d^s.
-# 3 x 3 x 10 x 5 x 2 = 900 runs of 20 s. Run: eha campaign config/campaigns/seed_faults.yaml (docs/campaign.md).
+# 3 x 3 x 10 x 5 x 2 = 900 runs of 15 s, every fault from 9 s (the seed's Fig 12 onset).
+# Run: eha campaign config/campaigns/seed_faults.yaml (docs/campaign.md).
 campaign:
   description: "Seed faults x sizes x seeds x bulk-modulus / friction mismatch, FTC on/off, kappa sweep"
-  duration: 20.0                  # s of sim time per run
+  duration: 15.0                  # s of sim time per run (7 s fault-free after calibration, 6 s faulty)
   seed: 2016                      # campaign seed (no random draws here: a grid)
   sampling: grid
   mismatch_design: one_at_a_time  # nominal, then each group at 0.8 and 1.2 alone
@@ -16,7 +17,7 @@ faults:
     kind: step
     sensor: position
     magnitude: [0.05, 0.1, 0.15]  # m
-    onset: 12.0                   # s
+    onset: 9.0                    # s
     reference: sine
   dead_sensor:                    # Fig 12: reading x gain (the seed's case: 0, a dead sensor)
     kind: gain
@@ -28,7 +29,7 @@ faults:
     kind: gain
     sensor: position
     magnitude: [0.6, 0.7, 0.8]    # sensor gain
-    onset: 12.0
+    onset: 9.0
     reference: multistep
 mismatch:                         # plant parameters x scale; the observer predicts with the nominal ones
   bulk_modulus:
