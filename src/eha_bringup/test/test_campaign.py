@@ -241,3 +241,28 @@ def test_store_round_trip_and_nothing_to_compute(tmp_path: Path) -> None:
     assert store.count() == 3 and store.get(runs[1].key) == rec  # floats bit-identical after the round trip
     report = execute(runs, store, progress=False)  # everything stored: no cluster is started
     assert (report.computed, report.cached) == (0, 3)
+
+
+# ---- command line ----------------------------------------------------------------------------------
+
+
+def test_cli_plan_and_bad_spec(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from eha_bringup.cli import main
+
+    assert main(["campaign", str(_spec(tmp_path)), "--plan"]) == 0
+    assert "c: 48 runs of 3 s" in capsys.readouterr().out
+    bad = _spec(tmp_path, BASE.replace("ftc:", "ftcc:"), "bad.yaml")
+    assert main(["campaign", str(bad), "--plan"]) == 2
+    assert "unknown key 'ftcc' (did you mean 'ftc'?)" in capsys.readouterr().err
+    assert main(["campaign", str(_spec(tmp_path)), "--stored-only", "-o", str(tmp_path / "none")]) == 2
+    assert "no run of c is stored" in capsys.readouterr().err
+
+
+def test_shipped_spec_plans_900_runs() -> None:
+    from eha_common.schema import config_dir
+
+    spec = load_spec(config_dir() / "campaigns" / "seed_faults.yaml")
+    runs = plan(spec)
+    assert len(runs) == 3 * 3 * 10 * 5 * 2
+    assert {r.axes["fault_class"] for r in runs} == {"additive", "dead_sensor", "degraded"}
+    assert len(spec.detector.kappas) == 50
