@@ -17,9 +17,11 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from eha_bringup.campaign.errors import CampaignError
 from eha_bringup.campaign.plan import RESULT_FORMAT, Run
@@ -81,56 +83,77 @@ METRIC_COLUMNS = (
 )
 
 
-def _f(x: Any) -> float | None:
-    """A float cell; missing (None or NaN) is a Parquet null (nulls compare equal, NaNs do not)."""
-    if x is None:
-        return None
-    v = float(x)
-    return None if math.isnan(v) else v
+def _nan(x: Any) -> float:
+    return math.nan if x is None else float(x)
 
 
-def table_rows(runs: Sequence[Run], records: Iterable[Mapping[str, Any]], kappas: Sequence[float]) -> dict[str, list]:
-    """Columns of the campaign table (module docstring), runs in plan order."""
-    cols: dict[str, list[Any]] = {}
+def table_rows(
+    runs: Sequence[Run], records: Sequence[Mapping[str, Any]], kappas: Sequence[float]
+) -> dict[str, np.ndarray]:
+    """Columns of the campaign table (module docstring), runs in plan order, then persistence, then kappa.
 
-    def add(name: str, value: Any) -> None:
-        cols.setdefault(name, []).append(value)
+    Vectorised: run-level values repeated over the P x K detector settings, the sweep arrays (R, P, K)
+    flattened, so 10^5 runs x 150 settings build in seconds. Missing floats are NaN here and nulls in Parquet.
+    """
+    n_runs = len(runs)
+    pers = [int(p) for p in runs[0].task["evaluation"]["persistence"]] if runs else []
+    k = np.asarray(kappas, dtype=np.float64)
+    per_run = len(pers) * k.size
+    cols: dict[str, np.ndarray] = {}
 
-    for run, rec in zip(runs, records, strict=True):
-        m = rec["metrics"]
-        for pi, persistence in enumerate(run.task["evaluation"]["persistence"]):
-            fa = rec["sweep"]["false_alarms"][pi]
-            fl = rec["sweep"]["flagged_ff"][pi]
-            dl = rec["sweep"]["delay_s"][pi]
-            for ki, kappa in enumerate(kappas):
-                add("run", run.index)
-                add("config_id", run.config_id)
-                add("key", run.key)
-                for k, v in run.axes.items():
-                    add(k, _f(v) if isinstance(v, float) else v)
-                add("fault_size_m", _f(rec["fault_size_m"]))
-                add("has_fault", bool(rec["has_fault"]))
-                add("detectable", bool(rec["detectable"]))
-                add("fault_free_s", float(rec["fault_free_s"]))
-                for c in METRIC_COLUMNS:
-                    v = m[c]
-                    add(c, v if isinstance(v, bool) else int(v) if c == "own_false_alarms" else _f(v))
-                add("persistence", int(persistence))
-                add("kappa", float(kappa))
-                add("bound_m", _f(rec["bound_m"][pi]))
-                add("false_alarms", int(fa[ki]))
-                add("flagged_ff", int(fl[ki]))
-                delay = _f(dl[ki])
-                add("detected", bool(rec["detectable"]) and delay is not None)
-                add("delay_s", delay)
+    def rep(values: Sequence[Any], dtype: Any = None) -> np.ndarray:
+        return np.repeat(np.asarray(values, dtype=dtype), per_run)
+
+    cols["run"] = rep([r.index for r in runs], np.int64)
+    cols["config_id"] = rep([r.config_id for r in runs], np.int64)
+    cols["key"] = rep([r.key for r in runs], object)
+    for name in runs[0].axes if runs else ():
+        vals = [r.axes[name] for r in runs]
+        if isinstance(vals[0], bool):
+            cols[name] = rep(vals, np.bool_)
+        elif isinstance(vals[0], int):
+            cols[name] = rep(vals, np.int64)
+        elif isinstance(vals[0], float):
+            cols[name] = rep(vals, np.float64)
+        else:
+            cols[name] = rep(vals, object)
+    cols["fault_size_m"] = rep([_nan(r["fault_size_m"]) for r in records], np.float64)
+    cols["has_fault"] = rep([bool(r["has_fault"]) for r in records], np.bool_)
+    detectable = np.array([bool(r["detectable"]) for r in records], dtype=np.bool_)
+    cols["detectable"] = np.repeat(detectable, per_run)
+    cols["fault_free_s"] = rep([float(r["fault_free_s"]) for r in records], np.float64)
+    for c in METRIC_COLUMNS:
+        vals = [r["metrics"][c] for r in records]
+        if c in ("hit_end_stop", "own_detected"):
+            cols[c] = rep(vals, np.bool_)
+        elif c == "own_false_alarms":
+            cols[c] = rep(vals, np.int64)
+        else:
+            cols[c] = rep([_nan(v) for v in vals], np.float64)
+    cols["persistence"] = np.tile(np.repeat(np.asarray(pers, dtype=np.int64), k.size), n_runs)
+    cols["kappa"] = np.tile(k, n_runs * len(pers))
+    cols["bound_m"] = np.repeat(np.array([[_nan(b) for b in r["bound_m"]] for r in records], dtype=np.float64), k.size)
+    shape = (n_runs * per_run,)
+    cols["false_alarms"] = np.array([r["sweep"]["false_alarms"] for r in records], dtype=np.int64).reshape(shape)
+    cols["flagged_ff"] = np.array([r["sweep"]["flagged_ff"] for r in records], dtype=np.int64).reshape(shape)
+    delay = np.array(
+        [[[_nan(x) for x in row] for row in r["sweep"]["delay_s"]] for r in records], dtype=np.float64
+    ).reshape(shape)
+    cols["detected"] = cols["detectable"] & np.isfinite(delay)
+    cols["delay_s"] = delay
     return cols
 
 
-def write_table(path: Path, cols: Mapping[str, list]) -> Path:
+def write_table(path: Path, cols: Mapping[str, np.ndarray]) -> Path:
+    """The columns as one Parquet table; NaN floats become nulls (nulls compare equal, NaNs do not)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.table(dict(cols))
+    arrays = {
+        name: pa.array(v, from_pandas=True) if v.dtype.kind == "f" else pa.array(v.tolist() if v.dtype == object else v)
+        for name, v in cols.items()
+    }
+    table = pa.table(arrays)
     tmp = path.with_suffix(".parquet.tmp")
     pq.write_table(table, tmp)
     os.replace(tmp, path)

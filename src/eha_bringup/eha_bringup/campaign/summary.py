@@ -40,7 +40,7 @@ RATIO_PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
 POISSON_ZERO_95 = -math.log(0.05)  # no alarm in T h shows rate < 3/T at 95 % (one-sided)
 
 
-def _arrays(cols: Mapping[str, Sequence[Any]]) -> dict[str, np.ndarray]:
+def _arrays(cols: Mapping[str, Any]) -> dict[str, np.ndarray]:
     """Columns as arrays; a numeric column with nulls (None) becomes float with NaN."""
     out = {}
     for k, v in cols.items():
@@ -172,7 +172,7 @@ def recommend(rows: Sequence[Mapping[str, Any]], target: float) -> dict[str, Any
 
 
 def summarise(
-    cols: Mapping[str, Sequence[Any]],
+    cols: Mapping[str, Any],
     dt: float,
     target: float,
     mismatch_groups: Sequence[str],
