@@ -44,7 +44,8 @@ class ResultStore:
         p = self.path(run.key)
         p.parent.mkdir(parents=True, exist_ok=True)
         doc = {"format": RESULT_FORMAT, "key": run.key, "axes": dict(run.axes), "record": dict(record)}
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=".tmp-", suffix=".json")
+        # Not '*.json' while incomplete: nothing that lists the records sees a half-written one.
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=".tmp-", suffix=".part")
         try:
             with os.fdopen(fd, "w") as f:
                 json.dump(doc, f, separators=(",", ":"))
