@@ -6,8 +6,9 @@ processes on localhost, started and stopped here), against the same 40-run campa
   that task is re-run on the other worker, no run is lost and the table is still identical;
 * re-running the spec against the cluster computes 0 runs and leaves every stored record untouched.
 
-Short runs (1.5 s of sim time, observer calibration 0.3 s) keep it to about a minute on two busy cores
-(a few minutes when many other processes share them).
+Short runs (1.5 s of sim time, observer calibration 0.3 s, ~0.1 CPU-s each): the time goes into starting
+five Python processes that load the compiled kernels (LocalCluster's two workers, the two cluster workers,
+the campaign process); with the machine shared by ~25 other busy processes that took ~16 minutes.
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ def _records(out: Path) -> dict[str, dict]:
     )
 
 
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(2400)  # minutes when many other jobs share the two cores (see module docstring)
 def test_campaign_on_a_cluster_matches_localcluster_survives_a_killed_worker_and_resumes(tmp_path: Path, cluster):  # type: ignore[no-untyped-def]
     from distributed import Client
 
@@ -161,7 +162,7 @@ def test_campaign_on_a_cluster_matches_localcluster_survives_a_killed_worker_and
         stored_at_kill = len(_records(out))
         procs["w1"].send_signal(signal.SIGKILL)
         procs["w1"].wait(timeout=20)
-        rc = camp.wait(timeout=300)
+        rc = camp.wait(timeout=1500)
     finally:
         if camp.poll() is None:
             camp.kill()
