@@ -44,9 +44,15 @@ def check_params_files(args: Sequence[str]) -> None:
                 raise ConfigFileError(f"parameter file {path}: section '{key}' must hold a 'ros__parameters' mapping")
 
 
-def spin_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+def spin_node(
+    make_node: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    run: Callable[[EventsExecutor, Node], None] | None = None,
+) -> int:
     """Run one node until shutdown; returns the process exit code.
 
+    `run(executor, node)`, if given, drives the node first (a paced loop, eha_common.paced_loop); when it
+    returns the node is spun as usual until shutdown.
     A bad parameter or parameter file ends the process with exit code 2 and a message naming it.
     The EventsExecutor is spun with a timeout: without one it ignores SIGTERM in this rclpy build.
     """
@@ -66,6 +72,8 @@ def spin_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) 
         node = make_node()
         executor = EventsExecutor()
         executor.add_node(node)
+        if run is not None:
+            run(executor, node)
         while rclpy.ok():
             try:
                 executor.spin_once(timeout_sec=0.1)

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -147,10 +147,11 @@ class PlantSimNode(Node):
         self._last_sample: SensorSample | None = None
         if self._started:  # on_request: nothing is published before ~/start (every subscriber is then in place)
             self._publish(self._sim.measure(0))
+        self._tick_timer: Any = None
         if self._lockstep:
             self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog, clock=self._steady)
         else:
-            self.create_timer(self._sim.dt, self._on_tick, clock=self._steady)
+            self._tick_timer = self.create_timer(self._sim.dt, self._on_tick, clock=self._steady)
         self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics, clock=self._steady)
         self.get_logger().info(
             f"plant_sim ready: {values['clock_mode']}, dt = {self._sim.dt:g} s, "
@@ -427,6 +428,39 @@ class PlantSimNode(Node):
         self._overruns += max(0, due - self._published_k - 1)
         self._publish(self._sim.measure())
 
+    # -- external pacing (eha_common.paced_loop, eha_bringup.graph.composed) -------------------------------
+
+    def take_tick(self) -> Callable[[], None]:
+        """Realtime: cancel the node's own tick timer and return the tick, for a loop paced to absolute deadlines
+        (sample_epoch_ns + k dt). The tick steps every sample due by the system clock, as the timer did."""
+        if self._lockstep:
+            raise RuntimeError("take_tick: lockstep has no tick (sim time advances on each command)")
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+            self._tick_timer = None
+        return self._on_tick
+
+    @property
+    def started(self) -> bool:
+        return self._started
+
+    @property
+    def lockstep(self) -> bool:
+        return self._lockstep
+
+    @property
+    def sample_epoch_ns(self) -> int:
+        """Stamp (system time, ns) of sample 0 (realtime: the start); sample k is due at this + k dt."""
+        return self._t0_ns
+
+    @property
+    def sample_period_ns(self) -> int:
+        return self._sim.dt_ns
+
+    @property
+    def step_index(self) -> int:
+        return self._sim.k
+
     def _trip(self, stop_delay: float) -> None:
         """Realtime watchdog trip: pump command 0 V, all valves closed, from the current sample on.
 
@@ -546,9 +580,32 @@ class PlantSimNode(Node):
         self._pub_diag.publish(arr)
 
 
+def _run_paced(executor: Any, node: Node) -> None:
+    """Realtime: step on a loop paced to absolute deadlines instead of the executor timer (eha_common.paced_loop)."""
+    import rclpy
+
+    from eha_common.paced_loop import PacedLoop
+
+    plant = node
+    assert isinstance(plant, PlantSimNode)
+    if plant.lockstep:
+        return
+    loop = PacedLoop(executor, plant, plant.take_tick(), plant.sample_period_ns)
+    loop.prepare()  # before the start: its gc.collect() must not delay the first ticks
+    while rclpy.ok() and not plant.started:
+        executor.spin_once(timeout_sec=0.01)
+    if not rclpy.ok():
+        return
+    try:
+        loop.run(plant.sample_epoch_ns, plant.step_index + 1, lambda: plant.finished or not rclpy.ok())
+    except RuntimeError:
+        if rclpy.ok():  # the EventsExecutor race at SIGTERM (see spin_node) is a clean stop; anything else is not
+            raise
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point `plant_sim` (ros2 run eha_plant_sim plant_sim --ros-args --params-file ...)."""
-    return spin_node(PlantSimNode, args)
+    return spin_node(PlantSimNode, args, run=_run_paced)
 
 
 if __name__ == "__main__":

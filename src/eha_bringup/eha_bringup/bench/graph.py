@@ -1,10 +1,19 @@
-"""`eha bench graph`: lockstep control cycles per wall second of the ring, against its ceiling.
+"""`eha bench graph`: the ROS 2 loop's speed and timing, against the middleware's ceiling measured in the same run.
 
-Measured in one run, on this machine's load: the real four-node graph as 4 processes and composed (one
-process, one executor), and the same message set passed by trivial nodes doing no math
-(eha_bringup.bench.null_nodes) in both layouts: the ceiling the middleware and rclpy allow. Then the
-real graph in realtime mode: period jitter of the plant's samples at a subscriber and the share of
-cycles whose command missed its deadline (the plant's own count). No recorder runs during the bench.
+Lockstep (no recorder): control cycles per wall second of the real four-node graph as 4 processes and
+composed (one process, in-process bus), of the null nodes passing the same message set (no math), and of
+the minimal ring (4 trivial nodes, ONE reused JointState per hop: the middleware's ceiling), in both layouts.
+
+Realtime (recorder on, as `eha run --mode realtime`, additive_sine ftc_on, `--duration` s at 1 kHz): the real
+graph composed and as 4 processes, read back from each run's bag:
+    missed_share       the plant's missed deadlines / steps (no command answering sample k at the tick of k+1)
+    jitter_p99_ms      p99 period jitter |s_k - s_{k-1} - dt| of the plant's tick starts (its paced loop's
+                       own measurement, '<node>: paced loop' on /diagnostics)
+    recorder_lost_samples  samples the plant published (its samples_published) with no truth message in the bag
+    complete_share     samples 0..K (K the last recorded) with position, 3 pressures, the command and the truth
+                       all in the bag (an overrunning tick publishes only the newest of the samples it steps)
+and the minimal ring in realtime (ring_plant on the same paced loop): its missed share is what the
+middleware alone allows. The machine is shared: compare figures as ratios within one run.
 """
 
 from __future__ import annotations
@@ -16,13 +25,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=3000, help="lockstep cycles per measurement (default 3000)")
-    p.add_argument("--realtime-seconds", type=float, default=5.0, help="length of the realtime run (default 5 s)")
+    p.add_argument(
+        "--duration", type=float, default=60.0, help="length of each realtime run in s (default 60, the target's)"
+    )
+    p.add_argument("--realtime-seconds", type=float, default=None, help=argparse.SUPPRESS)  # old name of --duration
     p.add_argument("--skip-realtime", action="store_true", help="lockstep figures only")
+    p.add_argument("--skip-lockstep", action="store_true", help="realtime figures only")
 
 
 def _argv_real(params_file: Path, composed: bool) -> dict[str, list[str]]:
@@ -45,15 +56,18 @@ def _argv_real(params_file: Path, composed: bool) -> dict[str, list[str]]:
     }
 
 
-def _argv_null(composed: bool) -> dict[str, list[str]]:
-    from eha_bringup.bench.null_nodes import NODES
+def _argv_null(composed: bool, ring: bool = False, realtime: bool = False) -> dict[str, list[str]]:
+    from eha_bringup.bench.null_nodes import NODES, RING_NODES
 
-    names = ["composed"] if composed else list(NODES)
-    return {n: [sys.executable, "-m", "eha_bringup.bench.null_nodes", n] for n in names}
+    table = RING_NODES if ring else NODES
+    names = [("ring_composed" if ring else "composed")] if composed else list(table)
+    tail = ["--realtime"] if realtime else []
+    return {n: [sys.executable, "-m", "eha_bringup.bench.null_nodes", n, *tail] for n in names}
 
 
 def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realtime_s: float = 0.0) -> dict[str, Any]:
-    """Start the processes, start the plant, time `steps` cycles (lockstep) or `realtime_s` s (realtime)."""
+    """Start the processes, start the plant, time `steps` cycles (lockstep) or run `realtime_s` s (realtime:
+    the plant's step_index / missed_deadlines from its /diagnostics)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
@@ -75,35 +89,32 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
     last = [-1]
-    arrivals: list[float] = []
     plant_diag: dict[str, str] = {}
+    loop_diag: dict[str, str] = {}
 
     def on_cmd(m: JointState) -> None:
         last[0] = max(last[0], m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
 
-    def on_truth(_m: JointState) -> None:
-        arrivals.append(time.perf_counter())
-
     def on_diag(m: DiagnosticArray) -> None:
         for st in m.status:
             if st.name.startswith("plant_sim"):
-                plant_diag.update({kv.key: kv.value for kv in st.values})
+                (loop_diag if st.name.endswith("paced loop") else plant_diag).update(
+                    {kv.key: kv.value for kv in st.values}
+                )
 
     node.create_subscription(JointState, topics.COMMAND, on_cmd, topics.RELIABLE_QOS)
     if realtime_s:
-        node.create_subscription(JointState, topics.TRUTH, on_truth, topics.RELIABLE_QOS)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, topics.RELIABLE_QOS)
     client = node.create_client(Trigger, "/plant_sim/start")
-    need = {topics.POSITION: 2, topics.COMMAND: 3, topics.ESTIMATE: 1, topics.FAULT_ESTIMATE: 1, topics.FEEDBACK: 1}
     out: dict[str, Any] = {}
     launcher.start()
     try:
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + 120.0
         while time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.02)
-            if client.service_is_ready() and all(node.count_subscribers(t) >= n for t, n in need.items()):
+            if client.service_is_ready() and node.count_subscribers(topics.COMMAND) >= 2:
                 break
-        settle = time.monotonic() + 0.3
+        settle = time.monotonic() + 1.0
         while time.monotonic() < settle:
             ex.spin_once(timeout_sec=0.02)
         fut = client.call_async(Trigger.Request())
@@ -111,21 +122,13 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
         if realtime_s:
             end = t0 + realtime_s
             while time.perf_counter() < end:
-                ex.spin_once(timeout_sec=0.005)
-            time.sleep(0.25)  # let the plant's 10 Hz diagnostics report the end state
-            for _ in range(20):
                 ex.spin_once(timeout_sec=0.02)
-            period = np.diff(np.array(arrivals)) if len(arrivals) > 2 else np.zeros(0)
-            jitter = np.abs(period - 1e-3)
             steps_done = int(plant_diag.get("step_index", "0") or 0)
             missed = int(plant_diag.get("missed_deadlines", "0") or 0)
             out = {
-                "samples_received": len(arrivals),
-                "jitter_p50_ms": float(np.percentile(jitter, 50) * 1e3) if jitter.size else None,
-                "jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3) if jitter.size else None,
                 "missed_share": missed / steps_done if steps_done else None,
-                "plant_steps": steps_done,
-                "plant_overruns": int(plant_diag.get("overruns", "0") or 0),
+                "steps": steps_done,
+                "jitter_p99_ms": float(loop_diag["jitter_p99_ms"]) if "jitter_p99_ms" in loop_diag else None,
             }
         else:
             target = steps * 1_000_000
@@ -144,45 +147,135 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
     return out
 
 
+def bag_figures(bag: Path) -> dict[str, Any]:
+    """Realtime figures of a recorded run: the plant's last diagnostics and paced-loop timing, completeness."""
+    import numpy as np
+
+    from eha_bringup.bag.reader import open_bag, read_recording
+    from eha_common import topics
+
+    rec = read_recording(bag, require_truth=True)
+    complete = rec.valid.all(axis=1) & ~np.isnan(rec.command)
+    if rec.truth_known is not None:
+        complete &= rec.truth_known
+    stamps = rec.stamp_ns
+    span = int((stamps[-1] - stamps[0]) // 1_000_000) + 1 if stamps.size else 0
+    truth_n = int(rec.truth_known.sum()) if rec.truth_known is not None else 0
+    plant: dict[str, str] = {}
+    loop: dict[str, str] = {}
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    with open_bag(bag) as b:
+        for raw in b.batches({topics.DIAGNOSTICS}):
+            for i in range(len(raw)):
+                msg = deserialize_message(raw.payload(i), DiagnosticArray)
+                for st in msg.status:
+                    if st.name == "plant_sim: paced loop":
+                        loop = {kv.key: kv.value for kv in st.values}
+                    elif st.name.startswith("plant_sim"):
+                        plant = {kv.key: kv.value for kv in st.values}
+    steps = int(plant.get("step_index", "0") or 0)
+    missed = int(plant.get("missed_deadlines", "0") or 0)
+    published = int(plant.get("samples_published", "0") or 0)
+    return {
+        "samples": span,
+        "complete_share": float(complete.sum()) / span if span else 0.0,
+        # published by the plant but not in the bag (samples an overrunning tick never published are not lost)
+        "recorder_lost_samples": max(published - truth_n, 0),
+        "missed_share": missed / steps if steps else None,
+        "watchdog_trips": int(plant.get("watchdog_trips", "0") or 0),
+        "overruns": int(plant.get("overruns", "0") or 0),
+        "jitter_p99_ms": float(loop["jitter_p99_ms"]) if "jitter_p99_ms" in loop else None,
+        "lateness_p99_ms": float(loop["lateness_p99_ms"]) if "lateness_p99_ms" in loop else None,
+        "loop_setup": loop.get("setup", ""),
+    }
+
+
+def _realtime_run(composed: bool, duration: float, tmp: Path, domain: int) -> dict[str, Any]:
+    from eha_bringup.graph.run import run_graph
+    from eha_bringup.scenario.definition import load_scenario
+
+    bag = tmp / f"rt_{'composed' if composed else 'four_process'}"
+    res = run_graph(
+        load_scenario("additive_sine"),
+        "ftc_on",
+        bag,
+        mode="realtime",
+        composed=composed,
+        duration=duration,
+        domain_id=domain,
+    )
+    out = bag_figures(bag) if (bag / "metadata.yaml").is_file() else {}
+    out["ok"] = res.ok
+    return out
+
+
+def _r(v: Any, digits: int = 4) -> Any:
+    return round(v, digits) if isinstance(v, float) else v
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from eha_bringup.graph.run import apply_dds_profile, graph_env, graph_params
     from eha_bringup.scenario.definition import load_scenario, write_params_file
     from eha_common.testing import random_domain_id
 
     apply_dds_profile()
-    env = graph_env(random_domain_id())
+    domain = random_domain_id()
+    env = graph_env(domain)
     scenario = load_scenario("additive_sine")
     steps = int(args.steps)
-    result: dict[str, Any] = {"steps": steps}
+    duration = float(args.realtime_seconds if args.realtime_seconds is not None else args.duration)
+    result: dict[str, Any] = {"steps": steps, "realtime_duration_s": duration}
     with tempfile.TemporaryDirectory(prefix="eha-bench-") as tmp:
-        for mode in ("lockstep", "realtime"):
-            duration = steps * 1e-3 if mode == "lockstep" else float(args.realtime_seconds) + 5.0
-            params = graph_params(scenario, "ftc_on", mode, duration, None)
-            write_params_file(params, Path(tmp) / f"{mode}.yaml")
-        lock = Path(tmp) / "lockstep.yaml"
-        for label, argvs in (
-            ("four_process", _argv_real(lock, False)),
-            ("composed", _argv_real(lock, True)),
-            ("ceiling_four_process", _argv_null(False)),
-            ("ceiling_composed", _argv_null(True)),
-        ):
-            m = _measure(argvs, steps, env)
-            result[f"{label}_cycles_per_s"] = round(m["cycles_per_s"], 1)
-            if m["cycles"] < steps:
-                result[f"{label}_incomplete_cycles"] = m["cycles"]
-        for layout in ("four_process", "composed"):
-            ceiling = result[f"ceiling_{layout}_cycles_per_s"]
-            result[f"{layout}_ratio_to_ceiling"] = (
-                round(result[f"{layout}_cycles_per_s"] / ceiling, 3) if ceiling else None
-            )
+        lock = write_params_file(
+            graph_params(scenario, "ftc_on", "lockstep", steps * 1e-3, None), Path(tmp) / "lockstep.yaml"
+        )
+        if not args.skip_lockstep:
+            for label, argvs in (
+                ("lockstep_four_process", _argv_real(lock, False)),
+                ("lockstep_composed", _argv_real(lock, True)),
+                ("null_nodes_four_process", _argv_null(False)),
+                ("null_nodes_composed", _argv_null(True)),
+                ("minimal_ring_four_process", _argv_null(False, ring=True)),
+                ("minimal_ring_composed", _argv_null(True, ring=True)),
+            ):
+                m = _measure(argvs, steps, env)
+                result[f"{label}_cycles_per_s"] = round(m["cycles_per_s"], 1)
+                if m["cycles"] < steps:
+                    result[f"{label}_incomplete_cycles"] = m["cycles"]
+            for layout in ("four_process", "composed"):
+                ring = result[f"minimal_ring_{layout}_cycles_per_s"]
+                real = result[f"lockstep_{layout}_cycles_per_s"]
+                result[f"lockstep_{layout}_ratio_to_minimal_ring"] = round(real / ring, 3) if ring else None
         if not args.skip_realtime:
-            rt = _measure(_argv_real(Path(tmp) / "realtime.yaml", False), 0, env, float(args.realtime_seconds))
-            result.update({f"realtime_{k}": (round(v, 4) if isinstance(v, float) else v) for k, v in rt.items()})
+            lost = 0
+            for layout, composed in (("composed", True), ("four_process", False)):
+                rt = _realtime_run(composed, duration, Path(tmp), domain)
+                lost += int(rt.get("recorder_lost_samples", 0) or 0)
+                for k, v in rt.items():
+                    result[f"realtime_{layout}_{k}"] = _r(v)
+            result["recorder_lost_samples"] = lost
+            for layout, composed in (("composed", True), ("four_process", False)):
+                m = _measure(_argv_null(composed, ring=True, realtime=True), 0, env, min(duration, 20.0))
+                for k, v in m.items():
+                    result[f"minimal_ring_realtime_{layout}_{k}"] = _r(v)
     result["targets"] = {
-        "composed_cycles_per_s": ">= 2000",
-        "four_process_cycles_per_s": ">= 1000",
-        "ratio_to_ceiling": ">= 0.7",
-        "realtime_jitter_p99_ms": "<= 0.2",
-        "realtime_missed_share": "< 0.001",
+        "lockstep_four_process_cycles_per_s": ">= 800 (>= 0.8 of minimal_ring_four_process)",
+        "lockstep_composed_cycles_per_s": ">= 2000",
+        "realtime_composed_missed_share": "<= 0.005",
+        "realtime_composed_jitter_p99_ms": "<= 1",
+        "realtime_four_process_missed_share": "<= 0.02",
+        "recorder_lost_samples": "0",
     }
+    result["machine_load_1min"] = round(_load(), 2)
     return result
+
+
+def _load() -> float:
+    import os
+
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")

@@ -1,16 +1,27 @@
-"""Trivial stand-ins for the four nodes: the same topics, types, QoS and stamp matching, no math.
+"""Trivial stand-ins for the four nodes, for the ceilings of `eha bench graph`.
 
-The ceiling of `eha bench graph`: the lockstep ring's cycles per second when the nodes only pass the
-message set on. Run as processes (`python -m eha_bringup.bench.null_nodes NODE`) or all in one process
-(`... composed`), like the real graph.
+Two sets, run as processes (`python -m eha_bringup.bench.null_nodes NODE`) or all in one process
+(`... composed` / `... ring_composed`), like the real graph:
+
+- null nodes (plant_sim, observer, ftc_switch, controller): the same topics, types, QoS and stamp
+  matching as the real graph, no math: the ring's cycles per second when the nodes only pass the full
+  message set on (13 messages, 27 deliveries a cycle with every reader);
+- the minimal ring (ring_plant, ring_observer, ring_switch, ring_controller): ONE reused JointState per
+  hop (position -> estimate -> feedback -> command), nothing else: the middleware's own ceiling. In
+  lockstep the plant answers each command with the next sample; in realtime (`--realtime`) ring_plant
+  publishes on a 1 kHz loop paced to absolute deadlines (eha_common.paced_loop, like the real plant) and
+  counts a missed deadline when the command answering the previous sample is not in at the next tick
+  (reported on /diagnostics as plant_sim's `missed_deadlines` / `step_index`, the real plant's keys).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections import defaultdict
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -147,6 +158,109 @@ class NullController(Node):
         self.sig.publish(_joint(ns, ["reference", "error", "command"], [0.25, 0.0, 0.0]))
 
 
+def _reused(names: list[str]) -> JointState:
+    m = JointState()
+    m.name = names
+    m.position = [0.25]
+    return m
+
+
+def _set_stamp(m: JointState, ns: int) -> None:
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, _NS)
+
+
+class RingPlant(Node):
+    """Minimal ring, hop 0: sample k on POSITION (lockstep: on the command of k-1; realtime: every 1 ms)."""
+
+    def __init__(self, realtime: bool = False) -> None:
+        super().__init__("plant_sim")
+        self.k = 0
+        self.started = False
+        self.finished = False
+        self.realtime = realtime
+        self.t0_ns = 0
+        self.answered = -1  # newest sample answered by a command
+        self.missed = 0
+        self.msg = _reused([topics.PISTON])
+        self.pos = self.create_publisher(JointState, topics.POSITION, topics.RELIABLE_QOS)
+        self.diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
+        self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
+        self.create_service(Trigger, "~/start", self._on_start)
+        self.create_timer(0.1, self._on_diag)
+
+    def _on_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if not self.started:
+            self.started = True
+            self.t0_ns = time.time_ns() if self.realtime else 0
+            self._publish()
+        resp.success = True
+        return resp
+
+    def _publish(self) -> None:
+        _set_stamp(self.msg, self.t0_ns + self.k * DT_NS)
+        self.pos.publish(self.msg)
+
+    def tick(self) -> None:
+        """Realtime: the next sample; a miss when the previous one was not answered in time."""
+        if self.answered < self.k:
+            self.missed += 1
+        self.k += 1
+        self._publish()
+
+    def _on_command(self, msg: JointState) -> None:
+        k = (_ns(msg.header.stamp) - self.t0_ns) // DT_NS
+        if self.realtime:
+            self.answered = max(self.answered, k)
+        elif self.started and k == self.k:
+            self.k += 1
+            self._publish()
+
+    def _on_diag(self) -> None:
+        st = DiagnosticStatus(name="plant_sim: minimal ring")
+        st.values = [
+            KeyValue(key="step_index", value=str(self.k)),
+            KeyValue(key="missed_deadlines", value=str(self.missed)),
+        ]
+        self.diag.publish(DiagnosticArray(status=[st]))
+
+
+class _RingHop(Node):
+    """Minimal ring, hops 1-3: pass the stamp on in one reused JointState."""
+
+    def __init__(self, name: str, inp: str, out: str) -> None:
+        super().__init__(name)
+        self.msg = _reused([topics.PISTON])
+        self.pub = self.create_publisher(JointState, out, topics.RELIABLE_QOS)
+        self.create_subscription(JointState, inp, self._on, topics.RELIABLE_QOS)
+
+    def _on(self, msg: JointState) -> None:
+        self.msg.header.stamp = msg.header.stamp
+        self.pub.publish(self.msg)
+
+
+class RingObserver(_RingHop):
+    def __init__(self) -> None:
+        super().__init__("observer", topics.POSITION, topics.ESTIMATE)
+
+
+class RingSwitch(_RingHop):
+    def __init__(self) -> None:
+        super().__init__("ftc_switch", topics.ESTIMATE, topics.FEEDBACK)
+
+
+class RingController(_RingHop):
+    def __init__(self) -> None:
+        super().__init__("controller", topics.FEEDBACK, topics.COMMAND)
+
+
+RING_NODES: dict[str, type[Node]] = {
+    "ring_plant": RingPlant,
+    "ring_observer": RingObserver,
+    "ring_switch": RingSwitch,
+    "ring_controller": RingController,
+}
+
+
 NODES: dict[str, type[Node]] = {
     "plant_sim": NullPlant,
     "observer": NullObserver,
@@ -155,20 +269,41 @@ NODES: dict[str, type[Node]] = {
 }
 
 
+def _classes(which: str) -> list[type[Node]] | None:
+    if which == "composed":
+        return list(NODES.values())
+    if which == "ring_composed":
+        return list(RING_NODES.values())
+    for table in (NODES, RING_NODES):
+        if which in table:
+            return [table[which]]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
+    realtime = "--realtime" in argv
+    argv = [a for a in argv if a != "--realtime"]
     which = argv[1] if len(argv) > 1 else ""
-    classes = list(NODES.values()) if which == "composed" else [NODES[which]] if which in NODES else None
+    classes = _classes(which)
     if classes is None:
-        print(f"usage: python -m eha_bringup.bench.null_nodes {{{'|'.join([*NODES, 'composed'])}}}", file=sys.stderr)
+        names = "|".join([*NODES, "composed", *RING_NODES, "ring_composed"])
+        print(f"usage: python -m eha_bringup.bench.null_nodes {{{names}}} [--realtime]", file=sys.stderr)
         return 2
     rclpy.init(args=argv)
-    nodes = []
+    nodes: list[Node] = []
     try:
         ex = EventsExecutor()
         for cls in reversed(classes):  # consumers first
-            nodes.append(cls())
+            nodes.append(cls(realtime=realtime) if cls is RingPlant else cls())  # type: ignore[call-arg]
             ex.add_node(nodes[-1])
+        plant = nodes[-1]
+        if realtime and isinstance(plant, RingPlant):
+            from eha_common.paced_loop import PacedLoop
+
+            while rclpy.ok() and not plant.started:
+                ex.spin_once(timeout_sec=0.01)
+            PacedLoop(ex, plant, plant.tick, DT_NS).run(plant.t0_ns, 1, lambda: not rclpy.ok())
         while rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,13 +1,26 @@
-"""All four eha nodes in one process on one EventsExecutor (the rclpy counterpart of composition).
+"""All four eha nodes in one process, connected by an in-process fast path (the rclpy counterpart of composition).
 
     python -m eha_bringup.graph.composed --ros-args --params-file run.yaml
     python -m eha_bringup.graph.composed --record BAG --custom-data FILE.json --ros-args --params-file run.yaml
 
 Parameters come from the same params file as the separate processes (sections matched by node name).
-With --record the bag recorder runs on the same executor: its callbacks are served in turn with the
-ring's, so a fast ring cannot outrun it and lose messages (a recorder in another process can fall more
-than a history depth behind). The plant (start_mode on_request) is started once the recorder listens to
-every topic, and the process exits 0 when the plant reports `stop_time` reached and the bag is closed.
+
+Data path (docs/performance.md): the nodes' subscriptions to each other are served by direct calls through
+`IntraProcessBus` (eha_bringup.graph.intra_process): same message objects, same float64 values, no DDS on
+the ring; every topic is still published on DDS when a reader outside the process is matched. With --record
+the bag recorder takes the ring's topics from the bus (a tap that encodes each message to CDR as it is
+published: nothing can be lost to a history depth) and the rest (/diagnostics, the latched source) over DDS.
+
+One thread runs everything, so no node callback ever runs concurrently with another:
+- lockstep: the plant publishes sample k+1 inside the callback of the command answering k; the loop drains
+  the bus (the ring turns without the executor) and serves the executor (timers, services) every 2 ms;
+- realtime: the plant's tick runs on a loop paced to absolute deadlines t0 + k dt (eha_common.paced_loop,
+  SCHED_FIFO where permitted, collector frozen); right after each tick the bus is drained, so the command
+  answering sample k is in before the deadline of k+1; the executor is served while waiting.
+
+The plant (start_mode on_request) is started once the recorder holds every topic, and the process exits 0
+when the plant reports `stop_time` reached and the bag is closed. The loop's timing goes into the bag's
+metadata (custom_data `eha.loop`, JSON) and onto /diagnostics.
 """
 
 from __future__ import annotations
@@ -19,17 +32,20 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
+from eha_bringup.graph.intra_process import IntraProcessBus
 from eha_common.errors import ConfigFileError, ParameterError
 from eha_common.ros_main import EXIT_BAD_PARAMETER
 
 _START_TIMEOUT_S = 60.0
 _GRACE_S = 0.3
+_LOCKSTEP_SLICE_S = 0.002  # s of ring turns between two executor polls (timers, services) in lockstep
 
 
 def node_factories() -> list[type[Node]]:
@@ -51,48 +67,128 @@ def _parse(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     return args, [argv[0], *argv[ros_at:]]
 
 
+def type_name(msg_type: Any) -> str:
+    """'sensor_msgs/msg/JointState' of a generated message class."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
+def local_topics(nodes: Sequence[Node]) -> dict[str, tuple[str, Any]]:
+    """topic -> (type, offered QoS) of every /eha topic and /clock published by `nodes` (the bus' topics)."""
+    out: dict[str, tuple[str, Any]] = {}
+    for node in nodes:
+        for pub in node.publishers:
+            if IntraProcessBus.taps_wanted(pub.topic_name):
+                out.setdefault(pub.topic_name, (type_name(pub.msg_type), pub.qos_profile))
+    return out
+
+
+def warm_up_kernels() -> None:
+    """Load the plant's and the observer's numba kernels in this process now (from the on-disk cache): the first
+    call of each otherwise takes ~50 ms inside the loop (a burst of missed deadlines at the start)."""
+    import numpy as np
+
+    from eha_observer.config import ObserverConfig
+    from eha_observer.ekbuio import Ekbuio
+    from eha_plant_sim.config import PlantParams
+    from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
+
+    sim = PlantSimulator(SimulatorConfig.from_config())
+    obs = Ekbuio(ObserverConfig.from_config(), PlantParams.from_config())
+    for _ in range(3):
+        s = sim.measure()
+        obs.step(np.array([s.position, s.p1, s.p_head, s.p_rod]), None, 0.5)
+        sim.step(0.5)
+
+
+def run_lockstep(executor: Any, bus: IntraProcessBus, plant: Any) -> None:
+    """Turn the ring through the bus until the plant is finished; serve the executor every slice."""
+    while rclpy.ok() and not plant.finished:
+        n = bus.drain(_LOCKSTEP_SLICE_S)
+        bus.drain_taps()
+        executor.spin_once(timeout_sec=0.0 if n else 0.01)
+
+
+def realtime_loop(executor: Any, bus: IntraProcessBus, plant: Any) -> Any:
+    """The plant's tick on a paced loop, the ring drained through the bus right after each tick (prepared:
+    call before the plant starts)."""
+    from eha_common.paced_loop import PacedLoop
+
+    loop = PacedLoop(
+        executor, plant, plant.take_tick(), plant.sample_period_ns, after_tick=bus.drain, background=bus.drain_taps
+    )
+    loop.prepare()
+    return loop
+
+
+def run_realtime(executor: Any, bus: IntraProcessBus, plant: Any, loop: Any) -> dict[str, float]:
+    while rclpy.ok() and not plant.started:
+        executor.spin_once(timeout_sec=0.01)
+    bus.drain()  # sample 0 (published by the start)
+    summary: dict[str, float] = loop.run(
+        plant.sample_epoch_ns, plant.step_index + 1, lambda: plant.finished or not rclpy.ok()
+    )
+    return summary
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args, ros_argv = _parse(list(argv) if argv is not None else sys.argv)
     rclpy.init(args=ros_argv)
     nodes: list[Node] = []
     recorder = None
     code = 0
+    loop_summary: dict[str, Any] = {}
     try:
         executor = EventsExecutor()
         for factory in node_factories():
             node = factory()
             nodes.append(node)
             executor.add_node(node)
-        plant = nodes[-1]
+        plant: Any = nodes[-1]
+        bus = IntraProcessBus()
+        wired = bus.connect(nodes)
+        warm_up_kernels()
+        loop = None if plant.lockstep else realtime_loop(executor, bus, plant)
         if args.record is not None:
             from eha_bringup.graph.run import expected_topics
             from eha_bringup.recording.recorder import BagRecorder
 
             custom = json.loads(args.custom_data.read_text()) if args.custom_data else {}
-            recorder = BagRecorder(args.record, custom_data=custom)
+            recorder = BagRecorder(
+                args.record, custom_data=custom, local_topics=local_topics(nodes), writer_process=True
+            )
+            bus.taps.append(recorder.local_tap())
             executor.add_node(recorder.node)
             want = set(expected_topics())
             deadline = time.monotonic() + _START_TIMEOUT_S
             while rclpy.ok() and not want <= set(recorder.topics) and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.02)
                 recorder.discover()
-            plant.start()  # type: ignore[attr-defined]
-        done_at: float | None = None
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.02 if recorder is not None else 0.1)
-            if recorder is not None and plant.finished:  # type: ignore[attr-defined]
-                done_at = done_at or time.monotonic()
-                if time.monotonic() - done_at > _GRACE_S:
-                    break
+            plant.start()
+        loop_summary["bus_routes"] = wired.routes
+        if plant.lockstep:
+            t0 = time.monotonic()
+            run_lockstep(executor, bus, plant)
+            loop_summary["wall_s"] = time.monotonic() - t0
+        else:
+            loop_summary.update(run_realtime(executor, bus, plant, loop))
+        loop_summary["bus"] = bus.stats()
+        done_at = time.monotonic()
+        while rclpy.ok() and time.monotonic() - done_at < _GRACE_S:
+            bus.drain()
+            bus.drain_taps()
+            executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, ConfigFileError) as exc:
         print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
         code = EXIT_BAD_PARAMETER
     finally:
+        if loop_summary:
+            print(f"composed loop: {json.dumps(loop_summary)}", flush=True)
         if recorder is not None:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the bag's close short
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            recorder.set_custom_data("eha.loop", json.dumps(loop_summary))
             summary = recorder.close()  # complete, readable bag whatever ended the run
             recorder.destroy()
             print(f"recorded {summary.written} messages to {summary.path}", flush=True)

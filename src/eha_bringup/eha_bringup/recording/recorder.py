@@ -28,6 +28,7 @@ In-process use (the graph runner):
 from __future__ import annotations
 
 import shutil
+import struct
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -44,6 +45,7 @@ from rclpy.subscription import Subscription
 from eha_bringup.bag import cdr
 from eha_bringup.bag import writer as bag_writer
 from eha_bringup.bag.message_types import message_class
+from eha_bringup.bag.writer_process import WriterProcess
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
 from eha_bringup.graph.qos import matching_qos, to_rosbags_qos
 
@@ -76,6 +78,7 @@ class TopicRecording:
     subscription: Subscription | None = None
     count: int = 0
     last: bytes | None = None  # the last message received (raw CDR)
+    local: bool = False  # fed by an in-process bus tap (local_tap), no DDS subscription
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,11 @@ class BagRecorder:
     use_sim_time : stamp messages with ROS time (/clock) instead of system time
     depth : keep-last depth of the recording subscriptions
     custom_data : string key/values stored in the bag's metadata (`custom_data`, e.g. the run's scenario)
+    local_topics : topic -> (type, offered QoS) recorded from an in-process bus instead of a DDS subscription
+        (the composed layout, eha_bringup.graph.intra_process): `local_tap()` returns the bus tap that
+        encodes each published message to CDR (`LOCAL_ENCODERS`) and writes it; discovery leaves them alone
+    writer_process : run the bag Writer in a child process (bag/writer_process.py): the file work leaves
+        this process's CPU time (the control loop's, in the composed layout)
     """
 
     def __init__(
@@ -147,6 +155,8 @@ class BagRecorder:
         use_sim_time: bool = False,
         depth: int = 1000,
         custom_data: Mapping[str, str] | None = None,
+        local_topics: Mapping[str, tuple[str, QoSProfile]] | None = None,
+        writer_process: bool = False,
     ) -> None:
         self.path = Path(output)
         if self.path.exists():
@@ -159,7 +169,7 @@ class BagRecorder:
         )
         if self._requested is not None and not self._requested:
             raise CommandError("the explicit topic list is empty")
-        self._writer = bag_writer.open_writer(self.path)
+        self._writer: Any = WriterProcess(self.path) if writer_process else bag_writer.open_writer(self.path)
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(str(key), str(value))
         if custom_data:
@@ -189,6 +199,9 @@ class BagRecorder:
             shutil.rmtree(self.path, ignore_errors=True)
             raise
         self._own_names = {(self.node.get_name(), self.node.get_namespace())}
+        for topic, (msgtype, offered) in (local_topics or {}).items():
+            if self._selected(topic):
+                self._add_local(topic, msgtype, offered)
         self._timers = [
             self.node.create_timer(discovery_period, self.discover),
             self.node.create_timer(flush_period, self.flush),
@@ -325,11 +338,58 @@ class BagRecorder:
 
         return on_message
 
+    # ---- in-process recording (composed layout) ------------------------------------------------
+    def _add_local(self, topic: str, msgtype: str, offered: QoSProfile) -> None:
+        if msgtype not in LOCAL_ENCODERS:
+            return  # no encoder: recorded over DDS by discovery, like any other topic
+        try:
+            msgdef, rihs01 = self._defs.lookup(msgtype)
+        except KeyError:
+            self._skip(topic, f"type {msgtype} is not in rosbags' Jazzy type store (no definition to store)")
+            return
+        with self._lock:
+            connection = self._writer.add_connection(
+                topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=[to_rosbags_qos(offered)]
+            )
+            self._recordings[topic] = TopicRecording(topic, msgtype, offered, [offered], connection, local=True)
+
+    def local_tap(self) -> Callable[[str, Any, int], None]:
+        """The bus tap writing the in-process topics: (topic, message object, publication time ns) -> CDR bytes
+        into the bag, logged at the publication time."""
+        recs = {t: r for t, r in self._recordings.items() if r.local}
+        encoders = {t: LOCAL_ENCODERS[r.msgtype] for t, r in recs.items()}
+        write = self._writer.write
+        lock = self._lock
+
+        def tap(topic: str, msg: Any, stamp: int) -> None:
+            rec = recs.get(topic)
+            if rec is None:
+                return
+            data = encoders[topic](msg)
+            with lock:
+                if self._closed:
+                    return
+                write(rec.connection, stamp, data)
+                rec.count += 1
+                rec.last = data
+
+        return tap
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Add a string key/value to the bag's metadata (`custom_data`), written at close."""
+        with self._lock:
+            if not self._closed:
+                self._writer.set_custom_data(str(key), str(value))
+
     # ---- durability -------------------------------------------------------------------------
     def flush(self) -> None:
         """Close the open MCAP chunk and hand it to the OS (survives a SIGKILL of this process)."""
         with self._lock:
-            if not self._closed:
+            if self._closed:
+                return
+            if isinstance(self._writer, WriterProcess):
+                self._writer.flush()
+            else:
                 bag_writer.flush(self._writer)
 
     def close(self) -> RecordSummary:
@@ -375,6 +435,68 @@ class BagRecorder:
 
     def __exit__(self, *exc: object) -> None:
         self.destroy()
+
+
+def _joint_layout(frame_id: str, names: tuple[str, ...], counts: tuple[int, int, int]) -> tuple[Any, tuple[Any, ...]]:
+    """(pack, constant head) of one JointState layout: pack(ENC, sec, nsec, *head, *pos, nv, *vel, ne, *eff)."""
+    head: list[Any] = [len(frame_id.encode()) + 1, frame_id.encode() + b"\x00", len(names)]
+    for n in names:
+        b = n.encode()
+        head += [len(b) + 1, b + b"\x00"]
+    head.append(counts[0])
+    return cdr._joint_struct(frame_id, names, counts).pack, tuple(head)
+
+
+_JOINT_LAYOUTS: dict[tuple[Any, ...], tuple[Any, tuple[Any, ...]]] = {}
+_ENC = cdr.ENCAPSULATION_LE
+
+
+def _encode_joint_state(m: Any) -> bytes:
+    """cdr.encode_joint_state of a message object, with its layout (frame, names, lengths) cached: ~3x faster."""
+    h = m.header
+    st = h.stamp
+    pos, vel, eff = m.position, m.velocity, m.effort
+    key = (h.frame_id, len(pos), len(vel), len(eff), *m.name)
+    hit = _JOINT_LAYOUTS.get(key)
+    if hit is None:
+        hit = _JOINT_LAYOUTS[key] = _joint_layout(key[0], tuple(key[4:]), (key[1], key[2], key[3]))
+    pack, head = hit
+    return pack(_ENC, st.sec, st.nanosec, *head, *pos, len(vel), *vel, len(eff), *eff)  # type: ignore[no-any-return]
+
+
+_PRESSURE_LAYOUTS: dict[str, tuple[Any, int, bytes]] = {}
+
+
+def _encode_fluid_pressure(m: Any) -> bytes:
+    """cdr.encode_fluid_pressure of a message object (header, fluid_pressure, variance), layout cached."""
+    h = m.header
+    frame = h.frame_id
+    hit = _PRESSURE_LAYOUTS.get(frame)
+    if hit is None:
+        b = frame.encode() + b"\x00"
+        pad = (-(8 + 4 + len(b))) % 8
+        hit = _PRESSURE_LAYOUTS[frame] = (struct.Struct(f"<4siII{len(b)}s{pad}xdd").pack, len(b), b)
+    pack, n, b = hit
+    st = h.stamp
+    return pack(_ENC, st.sec, st.nanosec, n, b, m.fluid_pressure, m.variance)  # type: ignore[no-any-return]
+
+
+def _encode_clock(m: Any) -> bytes:
+    return cdr.encode_clock(int(m.clock.sec) * 1_000_000_000 + int(m.clock.nanosec))
+
+
+def _encode_bool(m: Any) -> bytes:
+    return cdr.encode_bool(bool(m.data))
+
+
+# Message types the in-process recording encodes itself (the wire format of rmw_fastrtps, bag/cdr.py); others
+# go through DDS (rclpy's serialize_message is unsafe for empty sequences, see the module doc).
+LOCAL_ENCODERS: dict[str, Callable[[Any], bytes]] = {
+    cdr.JOINT_STATE: _encode_joint_state,
+    cdr.FLUID_PRESSURE: _encode_fluid_pressure,
+    cdr.CLOCK: _encode_clock,
+    cdr.BOOL: _encode_bool,
+}
 
 
 def drain(spin_once: Callable[[float], None], recorder: BagRecorder, max_s: float = 1.0) -> int:

@@ -1,0 +1,148 @@
+"""A node's periodic work paced to absolute deadlines on the spinning thread (the ros2_control loop, in rclpy).
+
+An executor timer wakes the thread once per period through the middleware's wait set: on this 2-core machine
+that wake-up alone makes a 1 kHz ring miss tens of percent of its deadlines. `PacedLoop` instead runs `tick`
+at t_k = t0 + k dt (system clock, the plant's stamp clock) from the thread that spins the executor:
+
+    wait:   executor.spin_once(timeout) while more than the spin margin is left (timers, services, messages
+            from other processes are served in that time), then poll the clock to t_k (eha_common.realtime);
+    tick:   the plant's step and publish of sample k (plant_node.take_tick);
+    after:  optional work that must follow the tick at once (the composed layout drains its in-process bus:
+            the whole ring runs before the next deadline);
+    background(max_s): optional work done in the waiting time in slices (the composed layout's recording),
+            returns False when there is none; it never delays a tick beyond its slice.
+
+A tick that starts more than one period late is not repeated: the next deadline is the first one still
+ahead (the plant's own tick catches the skipped samples up and counts them as overruns). Each second, and once
+at the end, the loop publishes its timing on /diagnostics as status '<node>: paced loop' (lateness of the
+tick starts and period jitter of the starts, p50 / p99 / max in ms, and which real-time settings the OS
+granted), so a bag of the run holds them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from eha_common import topics
+from eha_common.realtime import (
+    NS_PER_S,
+    DeadlinePacer,
+    LatenessStats,
+    RealtimeSetup,
+    realtime_setup,
+    restore_scheduling,
+)
+
+SPIN_MARGIN_S = 2e-4  # s polled before each deadline (a sleeping wake-up is 50-100 us late, more under load)
+FIFO_PRIORITY = 80  # SCHED_FIFO priority of the loop thread where the OS allows it (below the kernel's threads)
+_REPORT_PERIOD_S = 1.0
+_BACKGROUND_SLICE_S = 2e-4  # s of background work between two looks at the executor and the clock
+LOOP_STATUS_SUFFIX = ": paced loop"
+
+
+def loop_cpus() -> tuple[int, ...] | None:
+    """The CPU the loop thread is pinned to: the last one this process may use (the kernel tends to put other
+    work on the first), or None with a single CPU (nothing to choose)."""
+    getaff = getattr(os, "sched_getaffinity", None)
+    if getaff is None:
+        return None
+    cpus = sorted(getaff(0))
+    return (cpus[-1],) if len(cpus) > 1 else None
+
+
+class PacedLoop:
+    """Runs `tick` at absolute deadlines on the calling thread while serving `executor` in between."""
+
+    def __init__(
+        self,
+        executor: Any,
+        node: Node,
+        tick: Callable[[], object],
+        period_ns: int,
+        *,
+        after_tick: Callable[[], object] | None = None,
+        background: Callable[[float], bool] | None = None,
+        spin_margin_s: float = SPIN_MARGIN_S,
+        fifo_priority: int | None = FIFO_PRIORITY,
+        cpus: tuple[int, ...] | None = None,
+    ) -> None:
+        self.executor = executor
+        self.node = node
+        self.tick = tick
+        self.after_tick = after_tick
+        self.period_ns = int(period_ns)
+        self.stats = LatenessStats(self.period_ns / NS_PER_S)
+        self.background = background
+        self.pacer = DeadlinePacer(spin_margin_s, idle=self._idle)
+        self._fifo = fifo_priority
+        self._cpus = cpus if cpus is not None else loop_cpus()
+        self.setup: RealtimeSetup | None = None
+        self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
+        self._window_from = 0
+
+    def _idle(self, timeout_s: float) -> None:
+        """Waiting time: background work in short slices (serving one executor event between two), else spin."""
+        if self.background is not None and self.background(min(timeout_s, _BACKGROUND_SLICE_S)):
+            self.executor.spin_once(timeout_sec=0.0)
+            return
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def prepare(self) -> RealtimeSetup:
+        """Real-time set-up of the calling thread (collector frozen, SCHED_FIFO where allowed). Call it before the
+        plant starts: gc.collect() takes tens of ms that would otherwise be the first ticks' lateness."""
+        if self.setup is None:
+            self.setup = realtime_setup(fifo_priority=self._fifo, cpus=self._cpus)
+            log = self.node.get_logger()
+            (log.warning if self.setup.refused else log.info)(f"paced loop: {self.setup.describe()}")
+        return self.setup
+
+    def run(self, t0_ns: int, first_k: int, done: Callable[[], bool]) -> dict[str, float]:
+        """Tick at t0 + k dt for k = first_k, first_k + 1, ... until `done()`; returns the timing summary."""
+        setup = self.prepare()
+        clock = self.pacer.clock
+        period = self.period_ns
+        k = first_k
+        next_report = time.monotonic() + _REPORT_PERIOD_S
+        try:
+            while not done():
+                deadline = t0_ns + k * period
+                start = self.pacer.wait_until(deadline)
+                self.tick()
+                if self.after_tick is not None:
+                    self.after_tick()
+                end = clock()
+                self.stats.add(deadline, start, end)
+                k = max(k + 1, (end - t0_ns) // period + 1)
+                if time.monotonic() >= next_report:
+                    next_report += _REPORT_PERIOD_S
+                    self._report(final=False)
+        finally:
+            restore_scheduling(setup)
+        self._report(final=True)
+        return self.stats.summary()
+
+    def _report(self, final: bool) -> None:
+        s = self.stats.summary() if final else self._window()
+        status = DiagnosticStatus(name=f"{self.node.get_name()}{LOOP_STATUS_SUFFIX}", hardware_id="eha")
+        status.level = DiagnosticStatus.OK
+        status.message = "finished" if final else "running"
+        values = {"scope": "run" if final else "last second", **{k: f"{v:.4f}" for k, v in s.items()}}
+        values["setup"] = self.setup.describe() if self.setup is not None else ""
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        arr = DiagnosticArray(status=[status])
+        now = time.time_ns()
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(now, NS_PER_S)
+        self._pub.publish(arr)
+
+    def _window(self) -> dict[str, float]:
+        """Statistics of the ticks since the last report (~1000 values: cheap inside the loop)."""
+        n = self.stats.count
+        out = self.stats.summary(since=self._window_from)
+        self._window_from = n
+        return out
