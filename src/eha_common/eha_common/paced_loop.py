@@ -47,8 +47,9 @@ LOOP_STATUS_SUFFIX = ": paced loop"
 
 
 def loop_cpus() -> tuple[int, ...] | None:
-    """The CPU the loop thread is pinned to: the last one this process may use (the kernel tends to put other
-    work on the first), or None with a single CPU (nothing to choose)."""
+    """A CPU to pin a loop thread to (`cpus=`): the last one this process may use, or None with a single CPU.
+    Not the default: pinned, a SCHED_FIFO thread cannot borrow RT time from the other CPU and a saturated
+    loop is throttled by the kernel (50 ms stalls at sched_rt_runtime_us = 950000, measured here)."""
     getaff = getattr(os, "sched_getaffinity", None)
     if getaff is None:
         return None
@@ -81,7 +82,7 @@ class PacedLoop:
         self.background = background
         self.pacer = DeadlinePacer(spin_margin_s, idle=self._idle)
         self._fifo = fifo_priority
-        self._cpus = cpus if cpus is not None else loop_cpus()
+        self._cpus = cpus
         self.setup: RealtimeSetup | None = None
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._window_from = 0

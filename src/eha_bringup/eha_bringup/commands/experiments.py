@@ -2,8 +2,9 @@
 
 This is the project's main job (`./scripts/run_experiments.sh`): every variant of (a) additive fault on the
 sine, (b) gain 0 on the saw, (c) gain 0.7 on the multi-steps (FTC on / off) and (d) the kappa sweep, each
-run through the four node processes in lockstep and recorded to a bag; then `eha report` on those bags, a
-summary table and the acceptance checks.
+run through the four nodes in lockstep (composed in one process by default, `--four-process` for separate
+processes: the same numbers) and recorded to a bag; then `eha report` on those bags, a summary table and the
+acceptance checks.
 """
 
 from __future__ import annotations
@@ -28,7 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "plant, record each to a bag, report metrics and plots, and check the acceptance figures.",
     )
     add_run_arguments(p)
-    p.set_defaults(bags=None)
+    # Composed by default: the same nodes, bit-identical in lockstep (test_graph_equivalence), ~4x faster than
+    # four processes (docs/performance.md); --four-process runs them as separate processes.
+    p.set_defaults(bags=None, composed=True)
+    p.add_argument("--four-process", dest="composed", action="store_false", help="run the nodes as four processes")
     p.add_argument("--scenarios", nargs="+", default=None, help="subset of the seed scenarios (default: all four)")
     p.add_argument("--write-docs", type=Path, help="write the tables into this Markdown file between markers")
     p.set_defaults(func=main)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -132,6 +133,40 @@ def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namesp
     return row
 
 
+class RunProgress:
+    """Per-run progress on stderr: run time, cycles per wall second (since the first report) and ETA.
+
+    On a terminal one line rewritten every second; otherwise (a log, CI) one line every `every_s` wall seconds.
+    """
+
+    def __init__(self, total_s: float, tty: bool, every_s: float = 10.0) -> None:
+        self.total = total_s
+        self.tty = tty
+        self.every = every_s
+        self._first: tuple[float, float] | None = None
+        self._last_line = 0.0
+        self._printed = False
+
+    def __call__(self, t: float) -> None:
+        now = time.monotonic()
+        if self._first is None:
+            self._first = (now, t)
+        w0, t0 = self._first
+        rate = (t - t0) / (now - w0) if now > w0 else 0.0  # sim (or run) s per wall s
+        eta = f"{(self.total - t) / rate:5.0f} s" if rate > 0 else "    ?"
+        line = f"    t = {t:6.2f} / {self.total:g} s, {rate * 1000:6.0f} cycles/s, ETA {eta}"
+        if self.tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+            self._printed = True
+        elif now - self._last_line >= self.every:
+            self._last_line = now
+            print(line, file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self._printed:
+            print("", file=sys.stderr)
+
+
 def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
     from eha_bringup.graph.run import run_graph
 
@@ -142,8 +177,8 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
     label = "composed" if args.composed else "4 processes"
     print(f"  {name}: {args.mode}, {label} -> {bag}", file=sys.stderr)
 
-    def progress(t: float) -> None:
-        print(f"\r    t = {t:6.2f} s", end="", file=sys.stderr, flush=True)
+    total = float(args.duration if args.duration is not None else scenario.duration)
+    progress = RunProgress(total, tty=sys.stderr.isatty())
 
     extra: dict[str, Any] = {}
     kills = parse_kill_at(getattr(args, "kill_at", None) or [])
@@ -163,11 +198,10 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
         composed=args.composed,
         duration=args.duration,
         overrides=overrides,
-        progress=progress if sys.stderr.isatty() else None,
+        progress=progress,
         **extra,
     )
-    if sys.stderr.isatty():
-        print("", file=sys.stderr)
+    progress.done()
     row: dict[str, Any] = {
         "run": name,
         "bag": str(bag),

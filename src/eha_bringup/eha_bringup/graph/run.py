@@ -233,8 +233,9 @@ def run_graph(
             custom_file.write_text(json.dumps(custom))
             launcher = _composed_launcher(params_file, log_dir, env, bag_dir, custom_file)
         else:
-            extra = {n: ["-p", "use_sim_time:=true"] for n in NODES if n != "plant_sim"} if mode == "lockstep" else {}
-            launcher = GraphLauncher(params_file, log_dir, env, extra_args=extra)
+            # No use_sim_time: the nodes match samples by header stamp; /clock would only stamp their diagnostics
+            # and costs every node a delivery (and a TimeSource callback) per cycle (docs/performance.md).
+            launcher = GraphLauncher(params_file, log_dir, env)
 
         ctx = Context()
         rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
@@ -246,10 +247,15 @@ def run_graph(
             executor.add_node(recorder.node)
         last_cmd_ns = [-1]
         first_sample_wall = [0.0]
+        last_cmd_wall = [0.0]
 
         def on_command(msg: JointState) -> None:
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             last_cmd_ns[0] = max(last_cmd_ns[0], ns)
+            if composed:
+                last_cmd_wall[0] = time.monotonic()
+                if not first_sample_wall[0]:
+                    first_sample_wall[0] = last_cmd_wall[0]  # composed: t = 0 is its first command (no start-up)
 
         watch = rclpy.create_node("eha_run_watch", context=ctx, start_parameter_services=False)
         watch.create_subscription(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
@@ -268,7 +274,7 @@ def run_graph(
             try:
                 if recorder is not None:
                     _start_when_recording(executor, recorder, start_client, launcher, stop.event, result, matched)
-                first_sample_wall[0] = time.monotonic()  # t = 0 of the run (realtime too: the start request)
+                    first_sample_wall[0] = time.monotonic()  # t = 0 of the run (realtime too: the start request)
                 last_progress_ns, last_progress_wall, last_report = -1, time.monotonic(), 0.0
                 while True:
                     executor.spin_once(timeout_sec=0.02)
@@ -310,7 +316,11 @@ def run_graph(
                             result.stalled = True
                             break
                     else:
-                        if first_sample_wall[0] and now - first_sample_wall[0] >= duration:
+                        # composed: its plant stops at `duration` and the process exits after closing its bag
+                        # (the `dead` check above); this is only its ceiling.
+                        limit = duration + (_STALL_TIMEOUT_S if composed else 0.0)
+                        if first_sample_wall[0] and now - first_sample_wall[0] >= limit:
+                            result.stalled = composed
                             break
                         if not first_sample_wall[0] and now - t0 > _START_TIMEOUT_S:
                             result.stalled = True
@@ -331,7 +341,8 @@ def run_graph(
                 while time.monotonic() < grace_end:
                     executor.spin_once(timeout_sec=0.02)
             finally:
-                result.wall_time_s = (time.monotonic() - (first_sample_wall[0] or t0)) if first_sample_wall[0] else 0.0
+                end_wall = last_cmd_wall[0] if composed and last_cmd_wall[0] else time.monotonic()
+                result.wall_time_s = (end_wall - first_sample_wall[0]) if first_sample_wall[0] else 0.0
                 result.sim_time_s = max(last_cmd_ns[0], 0) / 1e9 if mode == "lockstep" else result.wall_time_s
                 result.exit_codes = launcher.stop()
                 # Messages still queued after the nodes stopped belong to the run too.
