@@ -151,16 +151,21 @@ def bag_figures(bag: Path) -> dict[str, Any]:
     """Realtime figures of a recorded run: the plant's last diagnostics and paced-loop timing, completeness."""
     import numpy as np
 
-    from eha_bringup.bag.reader import open_bag, read_recording
+    from eha_bringup.bag.reader import BagDataError, open_bag, read_recording
     from eha_common import topics
 
-    rec = read_recording(bag, require_truth=True)
-    complete = rec.valid.all(axis=1) & ~np.isnan(rec.command)
-    if rec.truth_known is not None:
-        complete &= rec.truth_known
-    stamps = rec.stamp_ns
-    span = int((stamps[-1] - stamps[0]) // 1_000_000) + 1 if stamps.size else 0
-    truth_n = int(rec.truth_known.sum()) if rec.truth_known is not None else 0
+    try:
+        rec = read_recording(bag, require_truth=True)
+    except BagDataError:  # e.g. samples further apart than 1 ms (a loop that fell behind): count per topic
+        span, complete_n, truth_n = _counts(bag)
+    else:
+        complete = rec.valid.all(axis=1) & ~np.isnan(rec.command)
+        if rec.truth_known is not None:
+            complete &= rec.truth_known
+        stamps = rec.stamp_ns
+        span = int((stamps[-1] - stamps[0]) // 1_000_000) + 1 if stamps.size else 0
+        truth_n = int(rec.truth_known.sum()) if rec.truth_known is not None else 0
+        complete_n = int(complete.sum())
     plant: dict[str, str] = {}
     loop: dict[str, str] = {}
     from diagnostic_msgs.msg import DiagnosticArray
@@ -180,7 +185,7 @@ def bag_figures(bag: Path) -> dict[str, Any]:
     published = int(plant.get("samples_published", "0") or 0)
     return {
         "samples": span,
-        "complete_share": float(complete.sum()) / span if span else 0.0,
+        "complete_share": complete_n / span if span else 0.0,
         # published by the plant but not in the bag (samples an overrunning tick never published are not lost)
         "recorder_lost_samples": max(published - truth_n, 0),
         "missed_share": missed / steps if steps else None,
@@ -190,6 +195,25 @@ def bag_figures(bag: Path) -> dict[str, Any]:
         "lateness_p99_ms": float(loop["lateness_p99_ms"]) if "lateness_p99_ms" in loop else None,
         "loop_setup": loop.get("setup", ""),
     }
+
+
+def _counts(bag: Path) -> tuple[int, int, int]:
+    """(samples spanned by the truth stamps at 1 ms, the fewest messages of any sample topic, truth messages)."""
+    from eha_bringup.bag import cdr
+    from eha_bringup.bag.reader import open_bag
+    from eha_common import topics
+
+    want = {topics.TRUTH, topics.POSITION, *topics.PRESSURES, topics.COMMAND}
+    counts: dict[str, int] = dict.fromkeys(want, 0)
+    first = last = None
+    with open_bag(bag) as b:
+        for raw in b.batches(want):
+            counts[raw.topic] += len(raw)
+            if raw.topic == topics.TRUTH and len(raw):
+                first = cdr.decode_leading_time(raw.payload(0))
+                last = cdr.decode_leading_time(raw.payload(len(raw) - 1))
+    span = (last - first) // 1_000_000 + 1 if first is not None and last is not None else 0
+    return int(span), min(counts.values()), counts[topics.TRUTH]
 
 
 def _realtime_run(composed: bool, duration: float, tmp: Path, domain: int) -> dict[str, Any]:

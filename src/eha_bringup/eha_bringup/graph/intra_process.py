@@ -31,10 +31,12 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
+RCLError = _rclpy.RCLError
 Tap = Callable[[str, Any, int], None]  # (topic, message, publication time in ns of time.time_ns)
 _RECHECK_S = 0.1  # s (wall): how often a publisher re-counts its readers outside the bus
 
@@ -49,6 +51,7 @@ class _Route:
     counted_at: float = -1.0
     published: int = 0
     sent_dds: int = 0
+    dds_errors: int = 0
 
 
 @dataclass
@@ -124,8 +127,18 @@ class IntraProcessBus:
                 route.outside = pub.get_subscription_count()  # local subscriptions are destroyed: outside only
                 route.counted_at = now
             if route.outside:
-                dds_publish(msg)
-                route.sent_dds += 1
+                try:
+                    dds_publish(msg)
+                    route.sent_dds += 1
+                except RCLError as exc:
+                    # A reliable reader outside the process that does not keep up fills the writer's history
+                    # (Fast DDS gives up after its blocking time): the outside copy is lost, never the loop's.
+                    route.dds_errors += 1
+                    if route.dds_errors == 1:
+                        pub_logger(route).warning(
+                            f"{topic}: publish to readers outside the process failed ({exc}); the in-process "
+                            "delivery goes on, further failures are counted (bus stats)"
+                        )
             if taps:
                 tap_queue.append((topic, msg, clock()))
             for cb, with_info in callbacks:
@@ -178,11 +191,18 @@ class IntraProcessBus:
         """topic -> published / sent on DDS (outside readers) / local subscribers."""
         out: dict[str, dict[str, int]] = {}
         for r in self._routes:
-            s = out.setdefault(r.topic, {"published": 0, "sent_dds": 0, "local_subscribers": 0})
+            s = out.setdefault(r.topic, {"published": 0, "sent_dds": 0, "dds_errors": 0, "local_subscribers": 0})
             s["published"] += r.published
             s["sent_dds"] += r.sent_dds
+            s["dds_errors"] += r.dds_errors
             s["local_subscribers"] += len(r.callbacks)
         return out
+
+
+def pub_logger(route: _Route) -> Any:
+    from rclpy.logging import get_logger
+
+    return get_logger(route.publisher.logger_name)
 
 
 def _local_info() -> dict[str, int]:
