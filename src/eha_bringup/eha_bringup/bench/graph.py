@@ -110,9 +110,11 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
     launcher.start()
     try:
         deadline = time.monotonic() + 120.0
+        # every hop's reader discovered (this node is the second reader of the command)
+        need = {topics.POSITION: 1, topics.ESTIMATE: 1, topics.FEEDBACK: 1, topics.COMMAND: 2}
         while time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.02)
-            if client.service_is_ready() and node.count_subscribers(topics.COMMAND) >= 2:
+            if client.service_is_ready() and all(node.count_subscribers(t) >= n for t, n in need.items()):
                 break
         settle = time.monotonic() + 1.0
         while time.monotonic() < settle:
@@ -205,14 +207,13 @@ def _counts(bag: Path) -> tuple[int, int, int]:
 
     want = {topics.TRUTH, topics.POSITION, *topics.PRESSURES, topics.COMMAND}
     counts: dict[str, int] = dict.fromkeys(want, 0)
-    first = last = None
+    stamps: list[int] = []
     with open_bag(bag) as b:
         for raw in b.batches(want):
             counts[raw.topic] += len(raw)
-            if raw.topic == topics.TRUTH and len(raw):
-                first = cdr.decode_leading_time(raw.payload(0))
-                last = cdr.decode_leading_time(raw.payload(len(raw) - 1))
-    span = (last - first) // 1_000_000 + 1 if first is not None and last is not None else 0
+            if raw.topic == topics.TRUTH:
+                stamps += [cdr.decode_leading_time(raw.payload(i)) for i in range(len(raw))]
+    span = (max(stamps) - min(stamps)) // 1_000_000 + 1 if stamps else 0
     return int(span), min(counts.values()), counts[topics.TRUTH]
 
 

@@ -187,6 +187,9 @@ class RingPlant(Node):
         self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_timer(0.1, self._on_diag)
+        self._last_step = time.monotonic()
+        if not realtime:  # lockstep: re-offer a sample lost before its reader matched (as the real plant does)
+            self.create_timer(0.05, self._republish)
 
     def _on_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         if not self.started:
@@ -199,6 +202,11 @@ class RingPlant(Node):
     def _publish(self) -> None:
         _set_stamp(self.msg, self.t0_ns + self.k * DT_NS)
         self.pos.publish(self.msg)
+
+    def _republish(self) -> None:
+        if self.started and time.monotonic() - self._last_step > 0.05:
+            self._last_step = time.monotonic()
+            self._publish()
 
     def tick(self) -> None:
         """Realtime: the next sample; a miss when the previous one was not answered in time."""
@@ -213,6 +221,7 @@ class RingPlant(Node):
             self.answered = max(self.answered, k)
         elif self.started and k == self.k:
             self.k += 1
+            self._last_step = time.monotonic()
             self._publish()
 
     def _on_diag(self) -> None:

@@ -165,12 +165,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 recorder.discover()
             plant.start()
         loop_summary["bus_routes"] = wired.routes
+        t0 = time.monotonic()
         if plant.lockstep:
-            t0 = time.monotonic()
             run_lockstep(executor, bus, plant)
-            loop_summary["wall_s"] = time.monotonic() - t0
         else:
             loop_summary.update(run_realtime(executor, bus, plant, loop))
+        loop_summary["loop_wall_s"] = time.monotonic() - t0  # from the start to the last sample answered
+        loop_summary["sim_time_s"] = plant.step_index * plant.sample_period_ns / 1e9
         loop_summary["bus"] = bus.stats()
         done_at = time.monotonic()
         while rclpy.ok() and time.monotonic() - done_at < _GRACE_S:

@@ -247,20 +247,28 @@ def run_graph(
             executor.add_node(recorder.node)
         last_cmd_ns = [-1]
         first_sample_wall = [0.0]
-        last_cmd_wall = [0.0]
 
         def on_command(msg: JointState) -> None:
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             last_cmd_ns[0] = max(last_cmd_ns[0], ns)
-            if composed:
-                last_cmd_wall[0] = time.monotonic()
-                if not first_sample_wall[0]:
-                    first_sample_wall[0] = last_cmd_wall[0]  # composed: t = 0 is its first command (no start-up)
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            matched.on_diagnostics(msg)
+            if composed:  # progress from the plant's step count (10 Hz): no 1 kHz topic leaves the process
+                for st in msg.status:
+                    if st.name.startswith("plant_sim") and not st.name.endswith("paced loop"):
+                        kv = {v.key: v.value for v in st.values}
+                        k = int(kv.get("step_index", "0") or 0)
+                        if k > 0 and kv.get("started") == "true":
+                            first_sample_wall[0] = first_sample_wall[0] or time.monotonic()
+                            last_cmd_ns[0] = max(last_cmd_ns[0], round(float(kv.get("sim_time", "0")) * 1e9))
 
         watch = rclpy.create_node("eha_run_watch", context=ctx, start_parameter_services=False)
-        watch.create_subscription(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
+        if not composed:
+            # Composed: a reliable reader outside the process that falls behind would block the loop's publisher.
+            watch.create_subscription(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
         matched = _MatchedReports()
-        watch.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, matched.on_diagnostics, topics.RELIABLE_QOS)
+        watch.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, topics.RELIABLE_QOS)
         executor.add_node(watch)
         start_client = watch.create_client(Trigger, "/plant_sim/start")
         stop_client = watch.create_client(Trigger, "/plant_sim/stop")
@@ -341,8 +349,7 @@ def run_graph(
                 while time.monotonic() < grace_end:
                     executor.spin_once(timeout_sec=0.02)
             finally:
-                end_wall = last_cmd_wall[0] if composed and last_cmd_wall[0] else time.monotonic()
-                result.wall_time_s = (end_wall - first_sample_wall[0]) if first_sample_wall[0] else 0.0
+                result.wall_time_s = (time.monotonic() - first_sample_wall[0]) if first_sample_wall[0] else 0.0
                 result.sim_time_s = max(last_cmd_ns[0], 0) / 1e9 if mode == "lockstep" else result.wall_time_s
                 result.exit_codes = launcher.stop()
                 # Messages still queued after the nodes stopped belong to the run too.
@@ -356,6 +363,7 @@ def run_graph(
                     recorder.destroy()
                 else:
                     result.messages = _bag_message_count(bag_dir)
+                    _composed_times(bag_dir, result)
                 watch.destroy_node()
                 executor.shutdown()
                 rclpy.try_shutdown(context=ctx)
@@ -509,6 +517,21 @@ def _catch_up(
             break
         executor.spin_once(timeout_sec=0.02)
     return time.monotonic() - t0
+
+
+def _composed_times(bag_dir: Path, result: GraphRunResult) -> None:
+    """Sim and wall time of a composed run from its own loop record (bag metadata custom_data `eha.loop`)."""
+    meta = bag_dir / "metadata.yaml"
+    if not meta.is_file():
+        return
+    info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
+    try:
+        loop = json.loads((info.get("custom_data") or {}).get("eha.loop", "{}"))
+    except ValueError:
+        return  # no usable record: keep the runner's own estimate
+    if "loop_wall_s" in loop and "sim_time_s" in loop:
+        result.wall_time_s = float(loop["loop_wall_s"])
+        result.sim_time_s = float(loop["sim_time_s"]) if result.mode == "lockstep" else result.wall_time_s
 
 
 def _bag_message_count(bag_dir: Path) -> int:
