@@ -27,6 +27,7 @@ from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from eha_common import topics
@@ -39,6 +40,7 @@ from eha_common.realtime import (
     restore_scheduling,
 )
 
+RCLError = _rclpy.RCLError
 SPIN_MARGIN_S = 2e-4  # s polled before each deadline (a sleeping wake-up is 50-100 us late, more under load)
 FIFO_PRIORITY = 80  # SCHED_FIFO priority of the loop thread where the OS allows it (below the kernel's threads)
 _REPORT_PERIOD_S = 1.0
@@ -86,6 +88,7 @@ class PacedLoop:
         self.setup: RealtimeSetup | None = None
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._window_from = 0
+        self.publish_failures = 0
 
     def _idle(self, timeout_s: float) -> None:
         """Waiting time: background work in short slices (serving one executor event between two), else spin."""
@@ -114,9 +117,12 @@ class PacedLoop:
             while not done():
                 deadline = t0_ns + k * period
                 start = self.pacer.wait_until(deadline)
-                self.tick()
-                if self.after_tick is not None:
-                    self.after_tick()
+                try:
+                    self.tick()
+                    if self.after_tick is not None:
+                        self.after_tick()
+                except RCLError as exc:
+                    self._publish_failed(exc)
                 end = clock()
                 self.stats.add(deadline, start, end)
                 k = max(k + 1, (end - t0_ns) // period + 1)
@@ -128,6 +134,17 @@ class PacedLoop:
         self._report(final=True)
         return self.stats.summary()
 
+    def _publish_failed(self, exc: Exception) -> None:
+        """A publish inside the tick failed: a reliable reader that does not keep up (a recorder in a starved
+        process) filled the writer's history and Fast DDS gave up waiting. That reader loses the message; the
+        loop must not stop for it (the plant would stop stepping and the ring stall): counted, logged once."""
+        self.publish_failures += 1
+        if self.publish_failures == 1:
+            self.node.get_logger().error(
+                f"paced loop: a publish failed ({exc}); a reader does not keep up and misses messages; the loop "
+                "goes on (further failures counted: publish_failures on /diagnostics)"
+            )
+
     def _report(self, final: bool) -> None:
         s = self.stats.summary() if final else self._window()
         status = DiagnosticStatus(name=f"{self.node.get_name()}{LOOP_STATUS_SUFFIX}", hardware_id="eha")
@@ -135,6 +152,7 @@ class PacedLoop:
         status.message = "finished" if final else "running"
         values = {"scope": "run" if final else "last second", **{k: f"{v:.4f}" for k, v in s.items()}}
         values["setup"] = self.setup.describe() if self.setup is not None else ""
+        values["publish_failures"] = str(self.publish_failures)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         arr = DiagnosticArray(status=[status])
         now = time.time_ns()

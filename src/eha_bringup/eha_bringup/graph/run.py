@@ -242,7 +242,8 @@ def run_graph(
         executor = EventsExecutor(context=ctx)
         recorder: BagRecorder | None = None
         if not composed:
-            recorder = BagRecorder(bag_dir, context=ctx, use_sim_time=False, custom_data=custom)
+            # The MCAP writing in a child process: this process only takes the messages, so it keeps up.
+            recorder = BagRecorder(bag_dir, context=ctx, use_sim_time=False, custom_data=custom, writer_process=True)
             recorder.node.get_logger().set_level(LoggingSeverity.WARN)
             executor.add_node(recorder.node)
         last_cmd_ns = [-1]
