@@ -13,7 +13,8 @@ Clock modes (`clock_mode`, read-only):
     lockstep  the node owns sim time: sample k is stamped k dt and /clock = t_k; the command stamped t_k
               advances the plant to k + 1 (other stamps are ignored and counted); without it for
               `republish_timeout` wall seconds sample k is published again. Deterministic at any CPU speed.
-    realtime  a wall-clock timer steps the plant every dt with the latest command held (ZOH); stamps are
+    realtime  every dt the plant steps with the latest command held (ZOH) -- on a loop paced to absolute
+              deadlines when run by `main` (eha_common.paced_loop), else on a wall-clock timer; stamps are
               t0 + k dt with t0 the system time at start. Missed deadlines, late commands and overruns
               (samples computed but not published because the timer fell behind) are counted.
 Commands: non-finite rejected (last valid held), beyond +-model.command_limit clamped (or rejected, per
