@@ -189,6 +189,12 @@ class PlantSimNode(Node):
     # -- publishing -----------------------------------------------------------------------------------
 
     def _publish(self, sample: SensorSample) -> None:
+        # Bookkeeping first: a publish refused by a reader that does not keep up (eha_common.paced_loop goes on)
+        # must not leave the sample counted as unpublished (the overrun count would grow every tick).
+        self._last_publish_wall = time.monotonic()
+        self._published_k = sample.k
+        self._last_sample = sample
+        self._published += 1
         stamp_ns = self._sample_stamp_ns(sample.k)
         stamp = _stamp(stamp_ns)
         if self._pub_clock is not None:
@@ -213,10 +219,6 @@ class PlantSimNode(Node):
         truth.name = list(topics.TRUTH_NAMES)
         truth.position = [*(float(v) for v in sample.truth), sample.position_fault]
         self._pub_truth.publish(truth)
-        self._last_publish_wall = time.monotonic()
-        self._published_k = sample.k
-        self._last_sample = sample
-        self._published += 1
 
     def _advance(self, voltage: float, hold: bool = False) -> bool:
         """Step the plant one period (`hold`: 0 V, all valves closed); False (and stop) on an integration failure."""
