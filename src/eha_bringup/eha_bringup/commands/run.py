@@ -149,9 +149,9 @@ class RunProgress:
 
     def __call__(self, t: float) -> None:
         now = time.monotonic()
-        if self._first is None:
+        if self._first is None and t > 0:  # the rate counts from the first progress (start-up excluded)
             self._first = (now, t)
-        w0, t0 = self._first
+        w0, t0 = self._first or (now, t)
         rate = (t - t0) / (now - w0) if now > w0 else 0.0  # sim (or run) s per wall s
         eta = f"{(self.total - t) / rate:5.0f} s" if rate > 0 else "    ?"
         line = f"    t = {t:6.2f} / {self.total:g} s, {rate * 1000:6.0f} cycles/s, ETA {eta}"
