@@ -14,7 +14,7 @@ at t_k = t0 + k dt (system clock, the plant's stamp clock) from the thread that 
 
 A tick that starts more than one period late is not repeated: the next deadline is the first one still
 ahead (the plant's own tick catches the skipped samples up and counts them as overruns). Each second, and once
-at the end, the loop publishes its timing on /diagnostics as status '<node>: paced loop' (lateness of the
+at the end, the loop publishes its timing on /diagnostics as status 'paced loop: <node>' (lateness of the
 tick starts and period jitter of the starts, p50 / p99 / max in ms, and which real-time settings the OS
 granted), so a bag of the run holds them.
 """
@@ -45,7 +45,7 @@ SPIN_MARGIN_S = 2e-4  # s polled before each deadline (a sleeping wake-up is 50-
 FIFO_PRIORITY = 80  # SCHED_FIFO priority of the loop thread where the OS allows it (below the kernel's threads)
 _REPORT_PERIOD_S = 1.0
 _BACKGROUND_SLICE_S = 2e-4  # s of background work between two looks at the executor and the clock
-LOOP_STATUS_SUFFIX = ": paced loop"
+LOOP_STATUS_PREFIX = "paced loop: "  # + node name; not "<node>: ...": readers pick a node's status by prefix
 
 
 def loop_cpus() -> tuple[int, ...] | None:
@@ -147,7 +147,7 @@ class PacedLoop:
 
     def _report(self, final: bool) -> None:
         s = self.stats.summary() if final else self._window()
-        status = DiagnosticStatus(name=f"{self.node.get_name()}{LOOP_STATUS_SUFFIX}", hardware_id="eha")
+        status = DiagnosticStatus(name=f"{LOOP_STATUS_PREFIX}{self.node.get_name()}", hardware_id="eha")
         status.level = DiagnosticStatus.OK
         status.message = "finished" if final else "running"
         values = {"scope": "run" if final else "last second", **{k: f"{v:.4f}" for k, v in s.items()}}

@@ -8,7 +8,7 @@ Realtime (recorder on, as `eha run --mode realtime`, additive_sine ftc_on, `--du
 graph composed and as 4 processes, read back from each run's bag:
     missed_share       the plant's missed deadlines / steps (no command answering sample k at the tick of k+1)
     jitter_p99_ms      p99 period jitter |s_k - s_{k-1} - dt| of the plant's tick starts (its paced loop's
-                       own measurement, '<node>: paced loop' on /diagnostics)
+                       own measurement, 'paced loop: <node>' on /diagnostics)
     recorder_lost_samples  samples the plant published (its samples_published) with no truth message in the bag
     complete_share     samples 0..K (K the last recorded) with position, 3 pressures, the command and the truth
                        all in the bag (an overrunning tick publishes only the newest of the samples it steps)
@@ -78,6 +78,7 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
 
     from eha_bringup.graph.launcher import GraphLauncher, NodeProcess
     from eha_common import topics
+    from eha_common.paced_loop import LOOP_STATUS_PREFIX
 
     log_dir = Path(tempfile.mkdtemp(prefix="eha-bench-graph-"))
     launcher = GraphLauncher(log_dir / "unused.yaml", log_dir, env, nodes=())
@@ -97,10 +98,10 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
 
     def on_diag(m: DiagnosticArray) -> None:
         for st in m.status:
-            if st.name.startswith("plant_sim"):
-                (loop_diag if st.name.endswith("paced loop") else plant_diag).update(
-                    {kv.key: kv.value for kv in st.values}
-                )
+            if st.name == f"{LOOP_STATUS_PREFIX}plant_sim":
+                loop_diag.update({kv.key: kv.value for kv in st.values})
+            elif st.name.startswith("plant_sim"):
+                plant_diag.update({kv.key: kv.value for kv in st.values})
 
     node.create_subscription(JointState, topics.COMMAND, on_cmd, topics.RELIABLE_QOS)
     if realtime_s:
@@ -155,6 +156,7 @@ def bag_figures(bag: Path) -> dict[str, Any]:
 
     from eha_bringup.bag.reader import BagDataError, open_bag, read_recording
     from eha_common import topics
+    from eha_common.paced_loop import LOOP_STATUS_PREFIX
 
     try:
         rec = read_recording(bag, require_truth=True)
@@ -178,7 +180,7 @@ def bag_figures(bag: Path) -> dict[str, Any]:
             for i in range(len(raw)):
                 msg = deserialize_message(raw.payload(i), DiagnosticArray)
                 for st in msg.status:
-                    if st.name == "plant_sim: paced loop":
+                    if st.name == f"{LOOP_STATUS_PREFIX}plant_sim":
                         loop = {kv.key: kv.value for kv in st.values}
                     elif st.name.startswith("plant_sim"):
                         plant = {kv.key: kv.value for kv in st.values}

@@ -257,7 +257,7 @@ def run_graph(
             matched.on_diagnostics(msg)
             if composed:  # progress from the plant's step count (10 Hz): no 1 kHz topic leaves the process
                 for st in msg.status:
-                    if st.name.startswith("plant_sim") and not st.name.endswith("paced loop"):
+                    if st.name.startswith("plant_sim"):  # not "paced loop: plant_sim"
                         kv = {v.key: v.value for v in st.values}
                         k = int(kv.get("step_index", "0") or 0)
                         if k > 0 and kv.get("started") == "true":
