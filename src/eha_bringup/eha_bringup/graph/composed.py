@@ -46,6 +46,7 @@ from eha_common.ros_main import EXIT_BAD_PARAMETER
 _START_TIMEOUT_S = 60.0
 _GRACE_S = 0.3
 _LOCKSTEP_SLICE_S = 0.002  # s of ring turns between two executor polls (timers, services) in lockstep
+_EVENTS_PER_SLICE = 8  # executor events served per slice (an empty spin_once(0) costs a few us)
 
 
 def node_factories() -> list[type[Node]]:
@@ -105,7 +106,13 @@ def run_lockstep(executor: Any, bus: IntraProcessBus, plant: Any) -> None:
     while rclpy.ok() and not plant.finished:
         n = bus.drain(_LOCKSTEP_SLICE_S)
         bus.drain_taps()
-        executor.spin_once(timeout_sec=0.0 if n else 0.01)
+        if not n:
+            executor.spin_once(timeout_sec=0.01)
+            continue
+        # spin_once serves ONE event; the nodes' timers (the observer's 1 ms poll, 10 Hz diagnostics, ...) make
+        # more than one per slice, and a backlog would delay the diagnostics the runner follows without bound.
+        for _ in range(_EVENTS_PER_SLICE):
+            executor.spin_once(timeout_sec=0.0)
 
 
 def realtime_loop(executor: Any, bus: IntraProcessBus, plant: Any) -> Any:
