@@ -12,7 +12,9 @@ composed layout (eha_bringup.graph.composed) connects its nodes through this bus
   callback), and per-topic delivery order is publication order, as with DDS;
 - the topic is still published on DDS whenever a reader outside the bus is matched (another process, a
   monitoring tool, `ros2 topic echo`): outside readers see the same topic set as before; with none it is
-  not serialised at all;
+  not serialised at all. A reliable outside reader that does not keep up makes Fast DDS refuse the publish
+  after blocking 100 ms; the loop then leaves that topic's outside readers out for 1 s (counted, logged once)
+  rather than block again: the loop never waits for a reader outside the process;
 - `taps` see every published message with its publication time (system clock, ns), off the critical path:
   a publish only queues (topic, msg, time) and `drain_taps` hands them to the taps later, when the loop
   has time (the in-process recorder: eha_bringup.recording; in realtime between the ring's answer and the
@@ -39,6 +41,7 @@ from rclpy.subscription import Subscription
 RCLError = _rclpy.RCLError
 Tap = Callable[[str, Any, int], None]  # (topic, message, publication time in ns of time.time_ns)
 _RECHECK_S = 0.1  # s (wall): how often a publisher re-counts its readers outside the bus
+_SUSPEND_S = 1.0  # s (wall) a topic's outside readers are left out after a refused publish
 
 
 @dataclass
@@ -52,6 +55,7 @@ class _Route:
     published: int = 0
     sent_dds: int = 0
     dds_errors: int = 0
+    suspended_until: float = 0.0  # monotonic s: no DDS publish before (after a refused one)
 
 
 @dataclass
@@ -126,7 +130,7 @@ class IntraProcessBus:
             if now - route.counted_at > _RECHECK_S:
                 route.outside = pub.get_subscription_count()  # local subscriptions are destroyed: outside only
                 route.counted_at = now
-            if route.outside:
+            if route.outside and now >= route.suspended_until:
                 try:
                     dds_publish(msg)
                     route.sent_dds += 1
@@ -134,6 +138,9 @@ class IntraProcessBus:
                     # A reliable reader outside the process that does not keep up fills the writer's history
                     # (Fast DDS gives up after its blocking time): the outside copy is lost, never the loop's.
                     route.dds_errors += 1
+                    # Each refusal cost the loop the writer's blocking time (100 ms): leave the outside readers
+                    # of this topic out for a while instead of paying it again on every publish.
+                    route.suspended_until = now + _SUSPEND_S
                     if route.dds_errors == 1:
                         pub_logger(route).warning(
                             f"{topic}: publish to readers outside the process failed ({exc}); the in-process "
