@@ -1,0 +1,55 @@
+"""PacedLoop on a real executor (private Context): every deadline ticks once, in order, the final timing report
+reaches /diagnostics under 'paced loop: <node>', and a refused publish does not stop the loop. No timing is
+asserted (a loaded machine may skip deadlines: then the skipped ones are never ticked late)."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+
+from eha_common import testing, topics
+from eha_common.paced_loop import LOOP_STATUS_PREFIX, PacedLoop, RCLError
+
+pytestmark = pytest.mark.ros
+
+PERIOD_NS = 1_000_000
+
+
+def test_ticks_follow_absolute_deadlines_and_report(ctx) -> None:  # type: ignore[no-untyped-def]
+    node = rclpy.create_node("looped", context=ctx)
+    peer = rclpy.create_node("listener", context=ctx)
+    got: list[Any] = []
+    peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, got.append, topics.RELIABLE_QOS)
+    exe = testing.make_executor(ctx)
+    exe.add_node(node)
+    exe.add_node(peer)
+    ticks: list[int] = []
+    after: list[int] = []
+    fails = [0]
+
+    def tick() -> None:
+        ticks.append(loop.pacer.clock())
+        if len(ticks) == 3 and not fails[0]:
+            fails[0] = 1
+            raise RCLError("cannot publish data (test)")  # what Fast DDS raises for a reader that lags
+
+    loop = PacedLoop(exe, node, tick, PERIOD_NS, after_tick=lambda: after.append(len(ticks)), fifo_priority=None)
+    loop.prepare()
+    t0 = loop.pacer.clock() + 5 * PERIOD_NS
+    summary = loop.run(t0, 1, lambda: len(ticks) >= 40)
+    assert len(ticks) == 40 and loop.stats.count == 40
+    assert all(b > a for a, b in itertools.pairwise(ticks))  # one tick per deadline, in order
+    assert ticks[0] >= t0 + PERIOD_NS  # never before its deadline (k = 1 first)
+    assert loop.publish_failures == 1 and 3 not in after  # the failing tick skipped its after-work only
+    assert summary["ticks"] == 40 and summary["lateness_p50_ms"] >= 0.0
+    assert testing.spin_until(exe, lambda: any(s.name == LOOP_STATUS_PREFIX + "looped" for m in got for s in m.status))
+    final = [s for m in got for s in m.status if s.name == LOOP_STATUS_PREFIX + "looped" and s.message == "finished"]
+    kv = {v.key: v.value for v in final[-1].values}
+    assert kv["scope"] == "run" and float(kv["ticks"]) == 40 and kv["publish_failures"] == "1"
+    assert "normal scheduling" in kv["setup"]  # fifo_priority=None: not asked for
+    node.destroy_node()
+    peer.destroy_node()
