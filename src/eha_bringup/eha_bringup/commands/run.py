@@ -56,7 +56,9 @@ def parse_kill_at(items: list[str]) -> dict[str, float]:
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", action="append", help="variant(s) to run (default: all of the scenario's)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="clock mode (default lockstep)")
-    p.add_argument("--composed", action="store_true", help="all four nodes in one process on one executor")
+    p.add_argument(
+        "--composed", action="store_true", help="all four nodes in one process (in-process bus, docs/performance.md)"
+    )
     p.add_argument("--no-ros", action="store_true", help="in-process run of the cores (no ROS, no bag)")
     p.add_argument("--duration", type=float, help="override the scenario duration (s)")
     p.add_argument("--seed", type=int, help="override the plant noise seed")
