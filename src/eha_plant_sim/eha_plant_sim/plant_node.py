@@ -16,7 +16,8 @@ Clock modes (`clock_mode`, read-only):
     lockstep  the node owns sim time: sample k is stamped k dt and /clock = t_k; the command stamped t_k
               advances the plant to k + 1 (other stamps are ignored and counted); without it for
               `republish_timeout` wall seconds sample k is published again. Deterministic at any CPU speed.
-    realtime  a wall-clock timer steps the plant every dt with the latest command held (ZOH); stamps are
+    realtime  every dt the plant steps with the latest command held (ZOH) -- on a loop paced to absolute
+              deadlines when run by `main` (eha_common.paced_loop), else on a wall-clock timer; stamps are
               t0 + k dt with t0 the system time at start. Missed deadlines, late commands and overruns
               (samples computed but not published because the timer fell behind) are counted.
 Commands: non-finite rejected (last valid held), beyond +-model.command_limit clamped (or rejected, per
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -151,10 +152,11 @@ class PlantSimNode(Node):
         self._last_sample: SensorSample | None = None
         if self._started:  # on_request: nothing is published before ~/start (every subscriber is then in place)
             self._publish(self._sim.measure(0))
+        self._tick_timer: Any = None
         if self._lockstep:
             self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog, clock=self._steady)
         else:
-            self.create_timer(self._sim.dt, self._on_tick, clock=self._steady)
+            self._tick_timer = self.create_timer(self._sim.dt, self._on_tick, clock=self._steady)
         self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics, clock=self._steady)
         self.get_logger().info(
             f"plant_sim ready: {values['clock_mode']}, dt = {self._sim.dt:g} s, "
@@ -191,6 +193,12 @@ class PlantSimNode(Node):
     # -- publishing -----------------------------------------------------------------------------------
 
     def _publish(self, sample: SensorSample) -> None:
+        # Bookkeeping first: a publish refused by a reader that does not keep up (eha_common.paced_loop goes on)
+        # must not leave the sample counted as unpublished (the overrun count would grow every tick).
+        self._last_publish_wall = time.monotonic()
+        self._published_k = sample.k
+        self._last_sample = sample
+        self._published += 1
         stamp_ns = self._sample_stamp_ns(sample.k)
         stamp = _stamp(stamp_ns)
         if self._pub_clock is not None:
@@ -215,10 +223,6 @@ class PlantSimNode(Node):
         truth.name = list(topics.TRUTH_NAMES)
         truth.position = [*(float(v) for v in sample.truth), sample.position_fault]
         self._pub_truth.publish(truth)
-        self._last_publish_wall = time.monotonic()
-        self._published_k = sample.k
-        self._last_sample = sample
-        self._published += 1
 
     def _publish_applied(self) -> None:
         """The input that drove the plant into its current sample k, stamped t_k (docs/safety.md driver contract).
@@ -445,6 +449,39 @@ class PlantSimNode(Node):
         self._overruns += max(0, due - self._published_k - 1)
         self._publish(self._sim.measure())
 
+    # -- external pacing (eha_common.paced_loop, eha_bringup.graph.composed) -------------------------------
+
+    def take_tick(self) -> Callable[[], None]:
+        """Realtime: cancel the node's own tick timer and return the tick, for a loop paced to absolute deadlines
+        (sample_epoch_ns + k dt). The tick steps every sample due by the system clock, as the timer did."""
+        if self._lockstep:
+            raise RuntimeError("take_tick: lockstep has no tick (sim time advances on each command)")
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+            self._tick_timer = None
+        return self._on_tick
+
+    @property
+    def started(self) -> bool:
+        return self._started
+
+    @property
+    def lockstep(self) -> bool:
+        return self._lockstep
+
+    @property
+    def sample_epoch_ns(self) -> int:
+        """Stamp (system time, ns) of sample 0 (realtime: the start); sample k is due at this + k dt."""
+        return self._t0_ns
+
+    @property
+    def sample_period_ns(self) -> int:
+        return self._sim.dt_ns
+
+    @property
+    def step_index(self) -> int:
+        return self._sim.k
+
     def _trip(self, stop_delay: float) -> None:
         """Realtime watchdog trip: pump command 0 V, all valves closed, from the current sample on.
 
@@ -564,9 +601,32 @@ class PlantSimNode(Node):
         self._pub_diag.publish(arr)
 
 
+def _run_paced(executor: Any, node: Node) -> None:
+    """Realtime: step on a loop paced to absolute deadlines instead of the executor timer (eha_common.paced_loop)."""
+    import rclpy
+
+    from eha_common.paced_loop import PacedLoop
+
+    plant = node
+    assert isinstance(plant, PlantSimNode)
+    if plant.lockstep:
+        return
+    loop = PacedLoop(executor, plant, plant.take_tick(), plant.sample_period_ns)
+    loop.prepare()  # before the start: its gc.collect() must not delay the first ticks
+    while rclpy.ok() and not plant.started:
+        executor.spin_once(timeout_sec=0.01)
+    if not rclpy.ok():
+        return
+    try:
+        loop.run(plant.sample_epoch_ns, plant.step_index + 1, lambda: plant.finished or not rclpy.ok())
+    except RuntimeError:
+        if rclpy.ok():  # the EventsExecutor race at SIGTERM (see spin_node) is a clean stop; anything else is not
+            raise
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point `plant_sim` (ros2 run eha_plant_sim plant_sim --ros-args --params-file ...)."""
-    return spin_node(PlantSimNode, args)
+    return spin_node(PlantSimNode, args, run=_run_paced)
 
 
 if __name__ == "__main__":

@@ -222,15 +222,17 @@ def run_graph(
             custom_file.write_text(json.dumps(custom))
             launcher = _composed_launcher(params_file, log_dir, env, bag_dir, custom_file)
         else:
-            extra = {n: ["-p", "use_sim_time:=true"] for n in NODES if n != "plant_sim"} if mode == "lockstep" else {}
-            launcher = GraphLauncher(params_file, log_dir, env, extra_args=extra)
+            # No use_sim_time: the nodes match samples by header stamp; /clock would only stamp their diagnostics
+            # and costs every node a delivery (and a TimeSource callback) per cycle (docs/performance.md).
+            launcher = GraphLauncher(params_file, log_dir, env)
 
         ctx = Context()
         rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         executor = EventsExecutor(context=ctx)
         recorder: BagRecorder | None = None
         if not composed:
-            recorder = BagRecorder(bag_dir, context=ctx, use_sim_time=False, custom_data=custom)
+            # The MCAP writing in a child process: this process only takes the messages, so it keeps up.
+            recorder = BagRecorder(bag_dir, context=ctx, use_sim_time=False, custom_data=custom, writer_process=True)
             recorder.node.get_logger().set_level(LoggingSeverity.WARN)
             executor.add_node(recorder.node)
         last_cmd_ns = [-1]
@@ -240,10 +242,23 @@ def run_graph(
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             last_cmd_ns[0] = max(last_cmd_ns[0], ns)
 
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            matched.on_diagnostics(msg)
+            if composed:  # progress from the plant's step count (10 Hz): no 1 kHz topic leaves the process
+                for st in msg.status:
+                    if st.name.startswith("plant_sim"):  # not "paced loop: plant_sim"
+                        kv = {v.key: v.value for v in st.values}
+                        k = int(kv.get("step_index", "0") or 0)
+                        if k > 0 and kv.get("started") == "true":
+                            first_sample_wall[0] = first_sample_wall[0] or time.monotonic()
+                            last_cmd_ns[0] = max(last_cmd_ns[0], round(float(kv.get("sim_time", "0")) * 1e9))
+
         watch = rclpy.create_node("eha_run_watch", context=ctx, start_parameter_services=False)
-        watch.create_subscription(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
+        if not composed:
+            # Composed: a reliable reader outside the process that falls behind would block the loop's publisher.
+            watch.create_subscription(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
         matched = _MatchedReports()
-        watch.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, matched.on_diagnostics, topics.RELIABLE_QOS)
+        watch.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, topics.RELIABLE_QOS)
         executor.add_node(watch)
         start_client = watch.create_client(Trigger, "/plant_sim/start")
         stop_client = watch.create_client(Trigger, "/plant_sim/stop")
@@ -257,7 +272,7 @@ def run_graph(
             try:
                 if recorder is not None:
                     _start_when_recording(executor, recorder, start_client, launcher, stop.event, result, matched)
-                first_sample_wall[0] = time.monotonic()  # t = 0 of the run (realtime too: the start request)
+                    first_sample_wall[0] = time.monotonic()  # t = 0 of the run (realtime too: the start request)
                 last_progress_ns, last_progress_wall, last_report = -1, time.monotonic(), 0.0
                 while True:
                     executor.spin_once(timeout_sec=0.02)
@@ -299,7 +314,11 @@ def run_graph(
                             result.stalled = True
                             break
                     else:
-                        if first_sample_wall[0] and now - first_sample_wall[0] >= duration:
+                        # composed: its plant stops at `duration` and the process exits after closing its bag
+                        # (the `dead` check above); this is only its ceiling.
+                        limit = duration + (_STALL_TIMEOUT_S if composed else 0.0)
+                        if first_sample_wall[0] and now - first_sample_wall[0] >= limit:
+                            result.stalled = composed
                             break
                         if not first_sample_wall[0] and now - t0 > _START_TIMEOUT_S:
                             result.stalled = True
@@ -320,7 +339,7 @@ def run_graph(
                 while time.monotonic() < grace_end:
                     executor.spin_once(timeout_sec=0.02)
             finally:
-                result.wall_time_s = (time.monotonic() - (first_sample_wall[0] or t0)) if first_sample_wall[0] else 0.0
+                result.wall_time_s = (time.monotonic() - first_sample_wall[0]) if first_sample_wall[0] else 0.0
                 result.sim_time_s = max(last_cmd_ns[0], 0) / 1e9 if mode == "lockstep" else result.wall_time_s
                 result.exit_codes = launcher.stop()
                 # Messages still queued after the nodes stopped belong to the run too.
@@ -334,6 +353,7 @@ def run_graph(
                     recorder.destroy()
                 else:
                     result.messages = _bag_message_count(bag_dir)
+                    _composed_times(bag_dir, result)
                 watch.destroy_node()
                 executor.shutdown()
                 rclpy.try_shutdown(context=ctx)
@@ -488,6 +508,21 @@ def _catch_up(
             break
         executor.spin_once(timeout_sec=0.02)
     return time.monotonic() - t0
+
+
+def _composed_times(bag_dir: Path, result: GraphRunResult) -> None:
+    """Sim and wall time of a composed run from its own loop record (bag metadata custom_data `eha.loop`)."""
+    meta = bag_dir / "metadata.yaml"
+    if not meta.is_file():
+        return
+    info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
+    try:
+        loop = json.loads((info.get("custom_data") or {}).get("eha.loop", "{}"))
+    except ValueError:
+        return  # no usable record: keep the runner's own estimate
+    if "loop_wall_s" in loop and "sim_time_s" in loop:
+        result.wall_time_s = float(loop["loop_wall_s"])
+        result.sim_time_s = float(loop["sim_time_s"]) if result.mode == "lockstep" else result.wall_time_s
 
 
 def _bag_message_count(bag_dir: Path) -> int:
