@@ -266,3 +266,39 @@ def test_shipped_spec_plans_900_runs() -> None:
     assert len(runs) == 3 * 3 * 10 * 5 * 2
     assert {r.axes["fault_class"] for r in runs} == {"additive", "dead_sensor", "degraded"}
     assert len(spec.detector.kappas) == 50
+
+
+def test_table_rows_order_and_nulls(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    from eha_bringup.campaign.store import METRIC_COLUMNS, table_rows, write_table
+
+    spec = load_spec(_spec(tmp_path))
+    runs = plan(spec)[:4]
+    nk, npers = len(spec.detector.kappas), len(spec.detector.persistence)
+    metrics = {c: None for c in METRIC_COLUMNS} | {"hit_end_stop": False, "own_detected": True, "own_false_alarms": 2}
+    recs = []
+    for i in range(len(runs)):
+        fa = [[100 * i + 10 * p + k for k in range(nk)] for p in range(npers)]
+        delay = [[None if k % 2 else 0.001 * k for k in range(nk)] for _ in range(npers)]
+        recs.append(
+            {
+                "fault_size_m": None if i == 0 else 0.05,
+                "has_fault": i > 0,
+                "detectable": i > 0,
+                "fault_free_s": 1.5,
+                "bound_m": [0.01] * npers,
+                "metrics": metrics,
+                "sweep": {"false_alarms": fa, "flagged_ff": fa, "delay_s": delay},
+            }
+        )
+    cols = table_rows(runs, recs, spec.detector.kappas)
+    assert cols["run"].size == len(runs) * npers * nk
+    row = 2 * npers * nk + 1 * nk + 3  # run 2, persistence index 1, kappa index 3
+    assert (cols["run"][row], cols["persistence"][row]) == (runs[2].index, spec.detector.persistence[1])
+    assert cols["kappa"][row] == spec.detector.kappas[3] and cols["false_alarms"][row] == 213
+    assert not cols["detected"][row] and math.isnan(cols["delay_s"][row])  # k = 3: not detected
+    assert cols["detected"][row - 1] and cols["delay_s"][row - 1] == pytest.approx(0.002)
+    t = pq.read_table(write_table(tmp_path / "t.parquet", cols))
+    assert t.column("delay_s").null_count == len(runs) * npers * (nk // 2)
+    assert t.column("fault_size_m").null_count == npers * nk  # run 0: no fault
