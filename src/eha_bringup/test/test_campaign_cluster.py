@@ -8,7 +8,7 @@ processes on localhost, started and stopped here), against the same 40-run campa
 
 Short runs (1.5 s of sim time, observer calibration 0.3 s, ~0.1 CPU-s each): the time goes into starting
 five Python processes that load the compiled kernels (LocalCluster's two workers, the two cluster workers,
-the campaign process); with the machine shared by ~25 other busy processes that took ~16 minutes.
+the campaign process); with the machine shared by ~25 other busy processes (load ~30) it took 8-16 minutes.
 """
 
 from __future__ import annotations
