@@ -120,8 +120,7 @@ def _random_configs(spec: CampaignSpec) -> Iterator[Config]:
 def base_params(spec: CampaignSpec) -> dict[str, dict[str, Any]]:
     """Every node's flat parameters before the axes: config/*.yaml defaults, the spec's `params`, lockstep,
     the plant stopping at the run's duration (the layers of `eha run`, eha_bringup.graph.run.graph_params)."""
-    from eha_bringup.scenario.definition import graph_params
-    from eha_bringup.scenario.definition import Scenario
+    from eha_bringup.scenario.definition import Scenario, graph_params
 
     sections = {n: dict(v) for n, v in spec.params.items()}
     seed = int(sections.get("plant_sim", {}).get("seed", 0))
