@@ -49,7 +49,20 @@ def test_shortened_catalogue_meets_the_bounds_and_writes_the_table(
         default_doc().read_text().split(f"<!-- {MARKER}:begin -->")[0] + f"<!-- {MARKER}:begin -->\nSTALE ROW\n"
         f"<!-- {MARKER}:end -->\ntail\n"
     )
-    rc = eha_main(["faults", "--duration", "8", "--onset", "5", "--doc", str(doc), "--json", str(tmp_path / "r.json")])
+    args = [
+        "faults",
+        "--duration",
+        "8",
+        "--onset",
+        "5",
+        "--jobs",
+        "2",
+        "--doc",
+        str(doc),
+        "--json",
+        str(tmp_path / "r.json"),
+    ]
+    rc = eha_main(args)
     out = capsys.readouterr()
     assert rc == 0, out.out + out.err
     rows = {r["variant"]: r for r in json.loads((tmp_path / "r.json").read_text())}
@@ -77,7 +90,7 @@ def test_shortened_catalogue_meets_the_bounds_and_writes_the_table(
     assert rows["dropout"]["detected_by"] == "switch" and rows["nonfinite_burst"]["switch_delay_s"] == 0.0
     text = doc.read_text()
     assert "STALE ROW" not in text and text.endswith(f"<!-- {MARKER}:end -->\ntail\n")
-    assert "Produced by `eha faults --duration 8 --onset 5`" in text and "| `drift` | ramp 0.05 m/s |" in text
+    assert "Produced by `eha faults --duration 8 --onset 5 --jobs 2`" in text and "| `drift` | ramp 0.05 m/s |" in text
 
 
 def test_the_judge_fails_a_run_that_keeps_the_faulty_sensor() -> None:
