@@ -36,9 +36,13 @@ CASES: dict[str, tuple[list[dict[str, Any]], list[dict[str, Any]]]] = {
         [{R: 10.0, END: False}, {R: 1.2, END: True}, {R: None, END: True}],
         [{R: 9.99, END: False}, {R: None, END: False}, {R: 1.0}],
     ),
-    "FTC off: 30% +- 15% more error": (
+    "FTC off, sensor zero at the start: 30% +- 15% more error": (
         [{R: 1.15}, {R: 1.30}, {R: 1.45}],
-        [{R: 1.149}, {R: 1.451}, {R: 9.11}, {R: None}],
+        [{R: 1.149}, {R: 1.451}, {R: 1.72}, {R: None}],
+    ),
+    "FTC off, sensor zero at full retraction: more than 30% + 15% more error": (
+        [{R: 1.4501}, {R: 9.11}],
+        [{R: 1.45}, {R: 1.30}, {R: None}, {}],
     ),
     "kappa 1.2 never flags": (
         [{DET: False, FA: 0}],
@@ -144,9 +148,18 @@ def test_experiments_exit_code(capsys: pytest.CaptureFixture[str]) -> None:
     assert "FAIL additive_sine__ftc_on: detection delay <= 20 ms" in out.err
     assert "| **FAIL** |" in out.out
     # A failing check that is a listed known deviation is reported as such and does not fail the command.
-    dev = ["--scenarios", "gain_07_multistep", "--variant", "ftc_off", "-p", "plant_sim.faults.degraded.start=8.0"]
+    dev = [
+        "--scenarios",
+        "gain_07_multistep",
+        "--variant",
+        "ftc_off_seed_zero",
+        "-p",
+        "plant_sim.faults.degraded.start=8.0",
+    ]
     assert main(["experiments", "--no-ros", "--duration", "16", *dev]) == 0
     out = capsys.readouterr()
-    assert "| gain_07_multistep__ftc_off | FTC off: 30% +- 15% more error |" in out.out
-    assert "known deviation [1] |" in out.out and "[1] Known deviation: the sensor's zero" in out.out
+    assert (
+        "| gain_07_multistep__ftc_off_seed_zero | FTC off, sensor zero at the start: 30% +- 15% more error |" in out.out
+    )
+    assert "known deviation [1] |" in out.out and "[1] Known deviation: even with the sensor's zero" in out.out
     assert "1 known deviation(s), 0 failed" in out.out and "FAIL" not in out.err

@@ -81,11 +81,15 @@ def bank_step(
     fault_row: int,
     g: float,
     limits: FloatArray,
+    cal_gate: float,
+    cal_jump: float,
+    cal_drift: float,
 ) -> tuple[FloatArray, np.ndarray, IntArray]:
     """Step every member over [t_{k-1}, t_k] and update it with y_k (module docstring), in place.
 
     Xb (m, 6) SI states, Psb (m, 6, 6) scaled covariances (kernels), blind (m, 4) rows each member ignores;
-    the other arguments as kernels.step. Returns (z (m, 4) normalised prior residuals, NaN where the row is
+    the other arguments as kernels.step (the start-up calibration bounds included, so a member is the main
+    observer without its rows, calibration and all). Returns (z (m, 4) normalised prior residuals, NaN where the row is
     unusable; used (4,) the usable rows of y_k; status (m,) kernels status, a failed member keeps its state).
     """
     m = Xb.shape[0]
@@ -94,7 +98,7 @@ def bank_step(
     status = np.zeros(m, dtype=np.int64)
     mask = np.empty(NYM, dtype=np.bool_)
     for i in range(m):
-        Xp, Pp, st = predict(Xb[i], Psb[i], voltage, mode, dt, substeps, p, qs, calibrating)
+        Xp, Pp, st = predict(Xb[i], Psb[i], voltage, mode, dt, substeps, p, qs, False)  # as kernels.step
         if st != STATUS_OK:
             status[i] = st
             continue
@@ -110,7 +114,9 @@ def bank_step(
             z[i, c] = r / math.sqrt(s) if s > 0.0 else math.nan
         for c in range(NYM):
             mask[c] = used[c] and not blind[i, c]
-        Xu, Pu, _nu, _S, _nis, _dof, st = update(Xp, Pp, y, mask, rs, C, ebar_col, fault_row, g, calibrating)
+        Xu, Pu, _nu, _S, _nis, _dof, st = update(
+            Xp, Pp, y, mask, rs, C, ebar_col, fault_row, g, calibrating, cal_gate, cal_jump, cal_drift
+        )
         if st != STATUS_OK:
             status[i] = st
             continue

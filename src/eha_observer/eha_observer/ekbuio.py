@@ -393,9 +393,24 @@ class Ekbuio:
     # ---- access for the isolation bank (eha_observer.isolation) -------------------------------------
     def bank_arguments(
         self,
-    ) -> tuple[float, int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, float, FloatArray]:
-        """(dt, substeps, p, qs, rs, C_k, Ebar column, fault row, g, limits): the kernel arguments of `step`
-        that a bank member shares with this observer (eha_observer.bank.bank_step)."""
+    ) -> tuple[
+        float,
+        int,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        int,
+        float,
+        FloatArray,
+        float,
+        float,
+        float,
+    ]:
+        """(dt, substeps, p, qs, rs, C_k, Ebar column, fault row, g, limits, calibration gate, jump and drift
+        bounds): the kernel arguments of `step` that a bank member shares with this observer
+        (eha_observer.bank.bank_step)."""
         cfg = self._config
         return (
             cfg.sample_period,
@@ -408,6 +423,9 @@ class Ekbuio:
             self.decoupling.fault_row,
             self._g,
             self._limits,
+            self._cal_gate,
+            self._cal_jump,
+            self._cal_drift,
         )
 
     def scaled_state(self) -> tuple[FloatArray, FloatArray]:
