@@ -428,6 +428,11 @@ class Ekbuio:
             self._cal_drift,
         )
 
+    @property
+    def screen_limits(self) -> FloatArray:
+        """[x_min, x_max, p_min, p_max] (4,): the plausibility limits a sample is screened with (kernels.screen)."""
+        return self._limits
+
     def scaled_state(self) -> tuple[FloatArray, FloatArray]:
         """Copies of X_{k|k} (6,) SI and P_{k|k} (6, 6) in the kernels' scaled units."""
         return self._X.copy(), self._Ps.copy()

@@ -318,7 +318,7 @@ def observer_usable(observer: Ekbuio, y: FloatArray, valid: BoolArray) -> BoolAr
     """Rows of y usable by the observer (valid, finite, plausible), without counting exclusions."""
     from eha_observer import kernels
 
-    used, _ = kernels.screen(y, valid, observer.bank_arguments()[-1])
+    used, _ = kernels.screen(y, valid, observer.screen_limits)
     return used
 
 
