@@ -61,3 +61,8 @@ controller:
       max_position: 0.48            # m
       max_extension_speed: 0.30     # m/s      envelope: plant extends at <= 0.36 m/s (40 bar relief)
       max_retraction_speed: 0.08    # m/s      envelope: plant retracts at <= 0.092 m/s (relief at ~1 V)
+    sources:                        #          expected publisher (ROS node name) of the feedback topic; others are dropped (docs/security.md)
+      ftc_switch: ftc_switch        #          feedback.topic = /eha/ftc/feedback
+      plant: plant_sim              #          feedback.topic = a sensor topic (a hardware driver: its node name)
+    stamps:
+      tolerance: 1.0                # s        stamp discipline: max lead over the expected next stamp (realtime also lag)

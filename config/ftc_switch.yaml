@@ -18,3 +18,9 @@ ftc_switch:
     sensor_max: 1.0               # m        outside = fault evidence like a non-finite reading (rule 2)
     allow_runtime_disable: false  #          read-only; true (bench work only) lets a runtime set switch `enabled` off
     input_timeout: 0.5            # s        an input without messages this long is reported silent
+    sample_period: 0.001          # s        the plant's sample period (lockstep stamps are multiples of it; read-only)
+    sources:                      #          expected publisher (ROS node name) of each ring input; others are dropped (docs/security.md)
+      plant: plant_sim            #          position sensor (a hardware driver: its node name)
+      observer: observer          #          estimate, sensor fault
+    stamps:
+      tolerance: 1.0              # s        stamp discipline: max lead over the expected next stamp (realtime also lag)

@@ -42,3 +42,8 @@ observer:
     diagnostics_period: 0.1       # s        /diagnostics at 10 Hz
     diagnostics:
       nis_window: 1000            # samples  moving NIS average on /diagnostics
+    sources:                      #          expected publisher (ROS node name) of each ring input; others are dropped (docs/security.md)
+      plant: plant_sim            #          sensors (a hardware driver: its node name)
+      controller: controller      #          command
+    stamps:
+      tolerance: 1.0              # s        stamp discipline: max lead over the expected next stamp (realtime also lag)

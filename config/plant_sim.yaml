@@ -61,3 +61,7 @@ plant_sim:
       p_rod_std: 2.0e5              # Pa       R_k row 5: printed "2", read as 2^2 bar^2
     faults:
       names: []                     # no sensor fault by default; config/faults/*.yaml hold the seed's cases
+    sources:                        #          expected publisher (ROS node name) of /eha/command; others are dropped (docs/security.md)
+      controller: controller
+    stamps:
+      tolerance: 1.0                # s        stamp discipline: max lead over the expected next stamp (realtime also lag)

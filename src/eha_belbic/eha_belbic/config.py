@@ -15,6 +15,7 @@ from eha_belbic.errors import ControllerConfigError
 from eha_belbic.references import REFERENCE_PREFIX, REFERENCE_SPECS, build_reference, reference_section
 from eha_common import topics
 from eha_common.schema import ParamSchema, ParamSpec, default_params
+from eha_common.sources import PLANT, SWITCH, guard_specs
 
 NODE_NAME = "controller"
 CONTROLLER_TYPES: tuple[str, ...] = ("belbic", "pid")
@@ -165,6 +166,7 @@ _NODE_SPECS: tuple[ParamSpec, ...] = (
         10.0,
         read_only=True,
     ),
+    *guard_specs((SWITCH, PLANT)),  # sources.*, stamps.tolerance (docs/security.md)
 )
 
 SPECS: tuple[ParamSpec, ...] = (

@@ -42,6 +42,7 @@ from eha_belbic.belbic import Belbic
 from eha_belbic.controller import PositionController
 from eha_belbic.references import AnyReference, build_reference, reference_section
 from eha_common import topics
+from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
 from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
@@ -100,11 +101,22 @@ class ControllerNode(Node):
         self.stale_commands = 0  # 0 V commands published by the wall-clock check (realtime)
 
         qos = topics.RELIABLE_QOS if values["feedback.qos"] == "reliable" else BEST_EFFORT_QOS
-        self._command_pub = self.create_publisher(JointState, topics.COMMAND, topics.RELIABLE_QOS)
-        self._signals_pub = self.create_publisher(JointState, topics.CONTROLLER_SIGNALS, topics.RELIABLE_QOS)
+        # Input guard (docs/security.md): source pinning, stamp discipline, exception boundary; tagged outputs.
+        feedback_topic = str(values["feedback.topic"])
+        guard = self.input_guard = InputGuard(
+            self, values, (feedback_topic,), dt=float(values["sample_period"]), lockstep=not self._realtime
+        )
+        self._command_pub = guard.create_publisher(JointState, topics.COMMAND, topics.RELIABLE_QOS)
+        self._signals_pub = guard.create_publisher(JointState, topics.CONTROLLER_SIGNALS, topics.RELIABLE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(JointState, str(values["feedback.topic"]), self._on_feedback, qos)
-        self.create_subscription(JointState, topics.REFERENCE, self._on_reference, BEST_EFFORT_QOS)
+        guard.subscribe(JointState, feedback_topic, self._on_feedback, qos)
+        # The external reference is not a ring topic: not pinned, not on the sample grid (any rate); boundary only.
+        self.create_subscription(
+            JointState,
+            topics.REFERENCE,
+            guard.wrap(topics.REFERENCE, self._on_reference, stamped=False),
+            BEST_EFFORT_QOS,
+        )
         # Wall clock (steady), as in every eha node: diagnostics come also before /clock runs and while a
         # lockstep ring stands still (eha run's start gate reads them; a stall must still be reported).
         self.create_timer(
@@ -114,7 +126,9 @@ class ControllerNode(Node):
         )
         if self._realtime:  # wall-clock staleness of the feedback stream (steady clock, not ROS time)
             period = min(max(self._feedback_timeout / 4.0, 0.001), 0.005)
-            self.create_timer(period, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(
+                period, guard.protect("stale check", self._check_stale), clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.get_logger().info(
             f"controller: {self.controller.kind}, feedback {values['feedback.topic']} ({values['feedback.qos']}), "
             f"reference {values['reference.source']}"
@@ -283,7 +297,7 @@ class ControllerNode(Node):
             values["command_integral_vs"] = f"{ctrl.core.command_integral:.6g}"
         status.values = [KeyValue(key=k, value=str(val)) for k, val in values.items()]
         status.values.append(matched_subscriptions(self))
-        array = DiagnosticArray(status=[status])
+        array = DiagnosticArray(status=[status, self.input_guard.status()])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
 

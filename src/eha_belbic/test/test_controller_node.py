@@ -17,6 +17,7 @@ from eha_belbic.controller_node import ControllerNode
 from eha_belbic.references import reference_from_params
 from eha_common import testing, topics
 from eha_common.errors import ParameterError
+from eha_common.input_guard import untagged
 
 pytestmark = pytest.mark.ros
 MS = 1_000_000
@@ -69,7 +70,7 @@ def test_feedback_to_command_same_stamp_and_same_numbers_as_the_core(ctx: Any) -
         for k, (cmd, y) in enumerate(zip(rig.commands, ys, strict=True)):
             assert stamp_of(cmd) == k * MS
             assert list(cmd.name) == [topics.PUMP_MOTOR]
-            assert cmd.header.frame_id == "cylinder"
+            assert untagged(cmd.header.frame_id) == "cylinder"  # the controller tags its writer (source pinning)
             expected = twin.step(ref.value(k * 1e-3), y).command
             assert cmd.effort[0] == pytest.approx(expected, abs=1e-12)
         sig = rig.signals[-1]
@@ -94,11 +95,11 @@ def test_duplicate_stamp_republishes_without_stepping(ctx: Any) -> None:
         assert rig.commands[2].effort[0] == rig.commands[1].effort[0]
         assert rig.node.controller.counters.steps == steps
         assert rig.node.republished == 1
-        rig.send(0, 0.25)  # older stamp: ignored and counted, nothing published
+        rig.send(0, 0.25)  # older stamp: dropped and counted by the stamp discipline, nothing published
         rig.send(2, 0.25)
         assert rig.wait_commands(4)
         assert stamp_of(rig.commands[3]) == 2 * MS
-        assert rig.node.out_of_order == 1
+        assert rig.node.input_guard.gate.dropped() == 1
     finally:
         rig.close()
 

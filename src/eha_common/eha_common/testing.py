@@ -70,6 +70,9 @@ class NodeRig(Generic[NodeT]):
     def __init__(self, ctx: Context, node: NodeT, peer_name: str) -> None:
         self.node = node
         self.peer = rclpy.create_node(peer_name, context=ctx)
+        guard = getattr(node, "input_guard", None)
+        if guard is not None:  # the fake peer is the expected publisher of every ring input (source pinning)
+            guard.trust(peer_name)
         self.exe = make_executor(ctx)
         self.exe.add_node(node)
         self.exe.add_node(self.peer)

@@ -13,6 +13,7 @@ from enum import StrEnum
 from typing import Any
 
 from eha_common.schema import ParamSchema, ParamSpec, default_params
+from eha_common.sources import OBSERVER, PLANT, guard_specs
 from eha_ftc_switch.errors import SwitchConfigError
 
 NODE_NAME = "ftc_switch"
@@ -151,6 +152,7 @@ SPECS: tuple[ParamSpec, ...] = (
         0.001,
         3600.0,
     ),
+    *guard_specs((PLANT, OBSERVER), sample_period=True),  # sources.*, stamps.tolerance (docs/security.md)
 )
 
 SCHEMA = ParamSchema(NODE_NAME, SPECS)

@@ -37,6 +37,7 @@ from std_srvs.srv import Trigger
 
 from eha_common import topics
 from eha_common.errors import ParameterError
+from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
 from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
@@ -55,6 +56,7 @@ _LEVEL_WARN = DiagnosticStatus.WARN
 _LEVEL_ERROR = DiagnosticStatus.ERROR
 
 Output = tuple[JointState | None, Selection]
+INPUT_TOPICS = (topics.POSITION, topics.ESTIMATE, topics.FAULT_ESTIMATE)
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -93,17 +95,21 @@ class FtcSwitchNode(Node):
         self._bad_fault_msgs = 0
         self._empty = 0  # feedback messages without a position (source 'none')
 
-        self._feedback_pub = self.create_publisher(JointState, topics.FEEDBACK, topics.RELIABLE_QOS)
-        self._source_pub = self.create_publisher(String, topics.FEEDBACK_SOURCE, topics.LATCHED_QOS)
+        # Input guard (docs/security.md): source pinning, stamp discipline, exception boundary; tagged outputs.
+        guard = self.input_guard = InputGuard(
+            self, values, INPUT_TOPICS, dt=float(values["sample_period"]), lockstep=values["sync"] == "lockstep"
+        )
+        self._feedback_pub = guard.create_publisher(JointState, topics.FEEDBACK, topics.RELIABLE_QOS)
+        self._source_pub = guard.create_publisher(String, topics.FEEDBACK_SOURCE, topics.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(JointState, topics.POSITION, self._on_sensor, topics.SENSOR_QOS)
-        self.create_subscription(JointState, topics.ESTIMATE, self._on_estimate, OBSERVER_QOS)
-        self.create_subscription(JointState, topics.FAULT_ESTIMATE, self._on_fault, OBSERVER_QOS)
+        guard.subscribe(JointState, topics.POSITION, self._on_sensor, topics.SENSOR_QOS)
+        guard.subscribe(JointState, topics.ESTIMATE, self._on_estimate, OBSERVER_QOS)
+        guard.subscribe(JointState, topics.FAULT_ESTIMATE, self._on_fault, OBSERVER_QOS)
         self.create_service(Trigger, "~/reset_latch", self._on_reset)
         # Diagnostics on the wall clock (steady): they come also before /clock runs and while a lockstep ring
         # stands still (eha run's start gate reads them).
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._poll_timer = self.create_timer(self._poll_period(), self._on_poll)
+        self._poll_timer = self.create_timer(self._poll_period(), guard.protect("poll", self._on_poll))
         self._diag_timer = self.create_timer(
             float(values["diagnostics_period"]), self._publish_diagnostics, clock=self._steady
         )
@@ -136,7 +142,7 @@ class FtcSwitchNode(Node):
         self.matcher.config = MatchConfig.from_params(values)
         for timer in (self._poll_timer, self._diag_timer):
             self.destroy_timer(timer)
-        self._poll_timer = self.create_timer(self._poll_period(), self._on_poll)
+        self._poll_timer = self.create_timer(self._poll_period(), self.input_guard.protect("poll", self._on_poll))
         self._diag_timer = self.create_timer(
             float(values["diagnostics_period"]), self._publish_diagnostics, clock=self._steady
         )
@@ -274,7 +280,7 @@ class FtcSwitchNode(Node):
         }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         status.values.append(matched_subscriptions(self))
-        array = DiagnosticArray(status=[status])
+        array = DiagnosticArray(status=[status, self.input_guard.status()])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
 

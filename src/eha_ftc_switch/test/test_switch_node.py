@@ -12,6 +12,7 @@ from std_srvs.srv import Trigger
 
 from eha_common import testing, topics
 from eha_common.errors import ParameterError
+from eha_common.input_guard import untagged
 from eha_ftc_switch.switch_node import FtcSwitchNode
 
 pytestmark = pytest.mark.ros
@@ -72,7 +73,7 @@ def test_lockstep_switches_on_the_flag_and_never_forwards_nan(ctx) -> None:  # t
             rig.plant(k, 0.1 * k)
             assert rig.wait_feedback(k)
         assert rig.values() == [(k * MS, pytest.approx(0.1 * k)) for k in range(1, 5)]
-        assert rig.feedback[0].name == [topics.PISTON] and rig.feedback[0].header.frame_id == "cylinder"
+        assert rig.feedback[0].name == [topics.PISTON] and untagged(rig.feedback[0].header.frame_id) == "cylinder"
         # k = 5: flag 1 -> the estimate, in the same sample; the sensor (+0.5 m fault) is masked.
         rig.plant(5, 1.0)  # sensor first this time: order of arrival must not matter
         rig.observer(5, 0.505, 1.0, 1.0)

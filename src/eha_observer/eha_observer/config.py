@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from eha_common.schema import ParamSchema, ParamSpec, config_dir, default_params, load_params_file
+from eha_common.sources import CONTROLLER, PLANT, guard_specs
 from eha_observer.errors import DetectorConfigError, ObserverConfigError
 from eha_plant_sim.config import PlantParams, model_section
 
@@ -174,6 +175,7 @@ SPECS: tuple[ParamSpec, ...] = (
         10,
         1_000_000,
     ),
+    *guard_specs((PLANT, CONTROLLER)),  # sources.*, stamps.tolerance (docs/security.md)
 )
 
 SCHEMA = ParamSchema(NODE_NAME, SPECS)

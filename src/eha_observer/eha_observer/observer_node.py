@@ -39,6 +39,7 @@ from std_msgs.msg import Bool
 
 from eha_common import topics
 from eha_common.command_guard import CommandGuard, CommandStatus
+from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
 from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
@@ -155,17 +156,19 @@ class ObserverNode(Node):
         self._last_diag_bad = 0
         self._last_failure: str | None = None
 
-        self._pub_estimate = self.create_publisher(JointState, topics.ESTIMATE, topics.RELIABLE_QOS)
-        self._pub_pressures = self.create_publisher(JointState, topics.ESTIMATE_PRESSURES, topics.RELIABLE_QOS)
-        self._pub_fault = self.create_publisher(JointState, topics.FAULT_ESTIMATE, topics.RELIABLE_QOS)
-        self._pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, topics.LATCHED_QOS)
+        # Input guard (docs/security.md): source pinning, stamp discipline, exception boundary; tagged outputs.
+        guard = self.input_guard = InputGuard(self, values, INPUT_TOPICS, dt=cfg.sample_period, lockstep=self._lockstep)
+        self._pub_estimate = guard.create_publisher(JointState, topics.ESTIMATE, topics.RELIABLE_QOS)
+        self._pub_pressures = guard.create_publisher(JointState, topics.ESTIMATE_PRESSURES, topics.RELIABLE_QOS)
+        self._pub_fault = guard.create_publisher(JointState, topics.FAULT_ESTIMATE, topics.RELIABLE_QOS)
+        self._pub_flag = guard.create_publisher(Bool, topics.FAULT_FLAG, topics.LATCHED_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
-        self.create_subscription(JointState, topics.POSITION, self._on_position, SENSOR_SUB_QOS)
+        guard.subscribe(JointState, topics.POSITION, self._on_position, SENSOR_SUB_QOS)
         for ch, name in enumerate(topics.PRESSURES, start=1):
-            self.create_subscription(FluidPressure, name, functools.partial(self._on_pressure, ch), SENSOR_SUB_QOS)
-        self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
+            guard.subscribe(FluidPressure, name, functools.partial(self._on_pressure, ch), SENSOR_SUB_QOS)
+        guard.subscribe(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._poll_timer = self.create_timer(self._poll_period(), self._on_poll, clock=steady)
+        self._poll_timer = self.create_timer(self._poll_period(), guard.protect("poll", self._on_poll), clock=steady)
         self.create_timer(float(values["diagnostics_period"]), self._publish_diagnostics, clock=steady)
         self.get_logger().info(
             f"observer ready: {values['clock_mode']}, dt = {cfg.sample_period:g} s, {cfg.substeps} substeps, "
@@ -188,7 +191,9 @@ class ObserverNode(Node):
         self.inputs.timeout = float(values["health.input_timeout"])
         self.destroy_timer(self._poll_timer)
         self._poll_timer = self.create_timer(
-            self._poll_period(), self._on_poll, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            self._poll_period(),
+            self.input_guard.protect("poll", self._on_poll),
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
         window = int(values["diagnostics.nis_window"])
         if window != self._nis.size:
@@ -368,7 +373,7 @@ class ObserverNode(Node):
         status.values.append(matched_subscriptions(self))
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [status]
+        arr.status = [status, self.input_guard.status()]
         self._pub_diag.publish(arr)
 
 

@@ -167,12 +167,14 @@ def test_lockstep_outputs_equal_the_core(rig: Rig, run: ClosedLoopRun) -> None:
 def test_duplicates_are_answered_from_the_cache(rig: Rig, run: ClosedLoopRun) -> None:
     _drive(rig, run, 30, {})
     before = list(rig.estimates)
-    rig.send_sample(25, run.measured[25])  # the plant re-publishes sample 25
+    rig.send_sample(29, run.measured[29])  # the plant re-publishes its latest sample
     assert rig.wait_for(0, count=31)
     again = rig.estimates[30]
-    assert _ns(again) == 25 * MS and list(again.position) == list(before[25].position)
+    assert _ns(again) == 29 * MS and list(again.position) == list(before[29].position)
+    rig.send_sample(25, run.measured[25])  # older than the last one processed: dropped (stamp discipline)
     assert testing.spin_until(rig.exe, lambda: False, 0.05) is False  # no further output
     assert len(rig.estimates) == 31
+    assert rig.node.input_guard.gate.dropped() == 4  # its four parts
     # ... and the stream continues where it was: sample 30 is the next step, not a repeat.
     rig.send_command(29, run.voltage[29])
     rig.send_sample(30, run.measured[30])

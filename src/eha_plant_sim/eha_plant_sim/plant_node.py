@@ -44,6 +44,7 @@ from std_srvs.srv import Trigger
 
 from eha_common import topics
 from eha_common.command_guard import CommandGuard, CommandStatus
+from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
 from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
@@ -114,14 +115,18 @@ class PlantSimNode(Node):
         self._last_status: CommandStatus | None = None
         self._last_step_wall = time.monotonic()  # lockstep: when the plant last advanced
 
-        self._pub_position = self.create_publisher(JointState, topics.POSITION, topics.SENSOR_QOS)
-        self._pub_pressures = tuple(
-            self.create_publisher(FluidPressure, name, topics.SENSOR_QOS) for name in topics.PRESSURES
+        # Input guard (docs/security.md): source pinning, stamp discipline, exception boundary; tagged outputs.
+        guard = self.input_guard = InputGuard(
+            self, values, (topics.COMMAND,), dt=self._config.sample_period, lockstep=self._lockstep
         )
-        self._pub_truth = self.create_publisher(JointState, topics.TRUTH, topics.RELIABLE_QOS)
+        self._pub_position = guard.create_publisher(JointState, topics.POSITION, topics.SENSOR_QOS)
+        self._pub_pressures = tuple(
+            guard.create_publisher(FluidPressure, name, topics.SENSOR_QOS) for name in topics.PRESSURES
+        )
+        self._pub_truth = guard.create_publisher(JointState, topics.TRUTH, topics.RELIABLE_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, topics.CLOCK_QOS) if self._lockstep else None
-        self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
+        guard.subscribe(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/stop", self._on_stop)
 
@@ -148,9 +153,9 @@ class PlantSimNode(Node):
         if self._started:  # on_request: nothing is published before ~/start (every subscriber is then in place)
             self._publish(self._sim.measure(0))
         if self._lockstep:
-            self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog, clock=self._steady)
+            self.create_timer(_WATCHDOG_PERIOD, guard.protect("watchdog", self._on_watchdog), clock=self._steady)
         else:
-            self.create_timer(self._sim.dt, self._on_tick, clock=self._steady)
+            self.create_timer(self._sim.dt, guard.protect("tick", self._on_tick), clock=self._steady)
         self.create_timer(float(values["diagnostics_period"]), self._on_diagnostics, clock=self._steady)
         self.get_logger().info(
             f"plant_sim ready: {values['clock_mode']}, dt = {self._sim.dt:g} s, "
@@ -542,7 +547,7 @@ class PlantSimNode(Node):
         arr = DiagnosticArray()
         stamp_ns = self._sample_stamp_ns(self._sim.k) if self._lockstep else self._system.now().nanoseconds
         arr.header.stamp = _stamp(stamp_ns)
-        arr.status = [status]
+        arr.status = [status, self.input_guard.status()]
         self._pub_diag.publish(arr)
 
 

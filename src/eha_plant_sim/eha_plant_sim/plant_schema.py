@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from eha_common.schema import ParamSchema, ParamSpec
+from eha_common.sources import CONTROLLER, guard_specs
 from eha_plant_sim.config import MODEL_SPECS
 from eha_plant_sim.faults import NAMES_KEY, PREFIX, check_fault_keys, fault_names, fill_fault_defaults, keys_of
 
@@ -130,6 +131,7 @@ BASE_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("sensors.p_rod_std", "double", "rod pressure noise std (seed R_k: 2 bar)", "Pa", 0.0, 1e7),
     ParamSpec("diagnostics_period", "double", "period of /diagnostics (wall clock)", "s", 0.01, 60.0, read_only=True),
     ParamSpec("faults.names", "string_array", "names of the sensor faults (keys faults.<name>.*)", read_only=True),
+    *guard_specs((CONTROLLER,)),  # sources.controller, stamps.tolerance (docs/security.md)
 )
 
 

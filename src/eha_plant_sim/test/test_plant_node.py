@@ -55,6 +55,7 @@ class Harness:
         self.pressure: list[dict[int, tuple[float, float]]] = [{}, {}, {}]
         self.clock: list[int] = []
         self.diag: list[dict[str, str]] = []
+        self.guard_diag: list[dict[str, str]] = []
         self.levels: list[bytes] = []
         self.answered: set[int] = set()
         self.cmd = node.create_publisher(JointState, topics.COMMAND, topics.RELIABLE_QOS)
@@ -95,11 +96,16 @@ class Harness:
         st = msg.status[0]
         self.levels.append(st.level)
         self.diag.append({kv.key: kv.value for kv in st.values})
+        if len(msg.status) > 1:  # the plant's input guard (eha_common.input_guard)
+            self.guard_diag.append({kv.key: kv.value for kv in msg.status[1].values})
 
 
 @contextmanager
 def graph(answer: Answer | None, light: bool = False, **overrides) -> Iterator[tuple[PlantSimNode, Harness, object]]:
-    params = [Parameter(k, value=v) for k, v in {"republish_timeout": 0.05, **overrides}.items()]
+    params = [
+        Parameter(k, value=v)
+        for k, v in {"republish_timeout": 0.05, "sources.controller": "harness", **overrides}.items()
+    ]
     with private_context() as ctx:
         plant = PlantSimNode(context=ctx, parameter_overrides=params)
         tester = Node("harness", context=ctx)
@@ -169,7 +175,7 @@ def test_bad_commands_are_held_clamped_and_counted(capfd: pytest.CaptureFixture[
 
     def answer(k: int) -> list[JointState]:
         if k == 3:
-            return [command(k, 9.0, stamp_k=k + 1000), command(k, 1.0)]  # a stray stamp first: ignored
+            return [command(k, 9.0, stamp_k=k + 2000), command(k, 1.0)]  # a stray stamp 2 s ahead first: dropped
         if k in special:
             return [command(k, special[k][0])]
         if k == 9:
@@ -185,7 +191,7 @@ def test_bad_commands_are_held_clamped_and_counted(capfd: pytest.CaptureFixture[
     assert diag["commands_rejected_nonfinite"] == "2"
     assert diag["commands_clamped"] == "2"
     assert diag["commands_malformed"] == "2"
-    assert int(diag["commands_ignored_stamp"]) >= 1
+    assert h.guard_diag[-1]["stamps_dropped"] == "/eha/command:ahead=1"  # stamp discipline (tolerance 1 s)
     assert b"\x01" in h.levels  # WARN reported
     # applied voltages, derived by hand: NaN and Inf hold 1 V; +-50 V clamp to +-10 V; malformed hold -10 V
     applied = [1.0] * n
@@ -276,7 +282,9 @@ def test_params_file_with_flattened_faults(tmp_path: Path) -> None:
         "      deg: {kind: gain, sensor: position, start: 0.02, end: .inf, value: 0.7}\n"
     )
     with private_context() as ctx:
-        plant = PlantSimNode(context=ctx, cli_args=["--ros-args", "--params-file", str(f)])
+        plant = PlantSimNode(
+            context=ctx, cli_args=["--ros-args", "--params-file", str(f), "-p", "sources.controller:=harness"]
+        )
         assert plant.get_parameter("faults.deg.end").value == math.inf
         tester = Node("harness", context=ctx)
         h = Harness(tester, lambda k: [command(k, 1.0)])

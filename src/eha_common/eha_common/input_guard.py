@@ -1,0 +1,388 @@
+"""The ROS side of the input guard: source pinning, stamp discipline and the callback boundary of a node.
+
+    guard = InputGuard(node, values, topics_read=(topics.POSITION, topics.COMMAND), dt=1e-3, lockstep=True)
+    guard.subscribe(JointState, topics.POSITION, self._on_position, qos)        # instead of create_subscription
+    self._pub = guard.create_publisher(JointState, topics.ESTIMATE, qos)         # tags what it publishes
+
+Every subscription made through the guard runs, per message, before the node's callback sees it:
+
+1. **Source pinning.** The expected publisher of each ring topic is a node name (eha_common.sources,
+   `sources.<role>`). rclpy 7.1 in these wheels delivers no publisher GID with a message (its MessageInfo has
+   none, and the EventsExecutor rejects two-argument callbacks), so every eha publisher made through
+   `create_publisher` *tags* its messages: `header.frame_id` ends with `#` + the writer's GID in hex (32 digits;
+   the GID the graph shows for that writer, `get_publishers_info_by_topic`). The guard strips the tag before
+   the node sees the message, and accepts it only when the tag is the GID of a publisher of the expected node
+   on that topic (the first such GID is pinned; another writer of the same name is reported, and takes over only
+   when the pinned one left the graph: the node's stamp gate is then reset). An untagged message (a hardware
+   driver, a test peer) is accepted only while every publisher on the topic is the expected node, and never once
+   the expected source has been seen tagging. Everything else is dropped and counted per topic, with the
+   foreign publishers' node names, on /diagnostics (WARN).
+2. **Stamp discipline** (eha_common.stamp_gate, `stamps.tolerance`): old, too far ahead, off-grid (lockstep)
+   or malformed stamps are dropped and counted.
+3. **Validation** (optional per subscription): a function returning why a message is unusable, or None.
+4. **Boundary.** An exception out of the node's callback is caught (Exception only: KeyboardInterrupt,
+   SystemExit and MemoryError still end the process, docs/safety.md), counted, logged with its traceback once
+   per burst (a burst ends at the next callback that returns normally), and the node carries on.
+
+The guard's status (`<node>: input guard`, `status()`) is the second status of each of the node's /diagnostics
+arrays; it is also published at once when a graph poll (every `GRAPH_POLL_S`) sees a new foreign publisher.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
+
+from eha_common import topics
+from eha_common.sources import TOLERANCE_KEY, expected_sources, qualified
+from eha_common.stamp_gate import NS_PER_S, StampGate, StampRules, Verdict
+
+TAG_SEP = "#"
+TAG_LEN = 32  # hex digits of a 16-byte GID
+GRAPH_POLL_S = 0.2  # s (wall) between graph polls for new publishers on the pinned topics
+_REQUERY_S = 0.05  # s (wall): at most one graph query per topic this often for an unknown tag
+_MAX_FOREIGN_TAGS = 4096  # cached foreign tags (cleared when full)
+Validator = Callable[[Any], str | None]
+
+
+def gid_hex(gid: Iterable[int]) -> str:
+    return bytes(gid).hex()
+
+
+def split_tag(frame_id: str) -> tuple[str, str | None]:
+    """(frame without the tag, tag or None) of a header.frame_id."""
+    head, sep, tag = frame_id.rpartition(TAG_SEP)
+    if sep and len(tag) == TAG_LEN:
+        return head, tag
+    return frame_id, None
+
+
+def untagged(frame_id: str) -> str:
+    """header.frame_id without the eha writer tag."""
+    return split_tag(frame_id)[0]
+
+
+class TaggedPublisher:
+    """A publisher whose messages carry the writer's GID in `header.frame_id` (module docstring).
+
+    Messages without a header (std_msgs/Bool, String) are published unchanged.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile | int) -> None:
+        me = (node.get_name(), node.get_namespace())
+        before = {gid_hex(i.endpoint_gid) for i in node.get_publishers_info_by_topic(topic) if _who(i) == me}
+        self.publisher: Publisher = node.create_publisher(msg_type, topic, qos)
+        mine = [gid_hex(i.endpoint_gid) for i in node.get_publishers_info_by_topic(topic) if _who(i) == me]
+        new = [g for g in mine if g not in before]
+        self.gid = new[0] if new else (mine[0] if mine else "")
+        self.suffix = TAG_SEP + self.gid if self.gid else ""
+        self.topic_name = self.publisher.topic_name
+        self._tags = hasattr(msg_type, "header") or "header" in getattr(msg_type, "__slots__", ())
+
+    def tag(self, msg: Any) -> Any:
+        if self._tags and self.suffix:
+            head = msg.header
+            base = split_tag(head.frame_id)[0]
+            head.frame_id = base + self.suffix
+        return msg
+
+    def publish(self, msg: Any) -> None:
+        self.publisher.publish(self.tag(msg))
+
+    def get_subscription_count(self) -> int:
+        return self.publisher.get_subscription_count()
+
+
+def _who(info: Any) -> tuple[str, str]:
+    return info.node_name, info.node_namespace
+
+
+def _fqn(info: Any) -> str:
+    ns = info.node_namespace.rstrip("/")
+    return f"{ns}/{info.node_name}" if ns else qualified(info.node_name)
+
+
+@dataclass
+class _Pin:
+    """Pinning state of one topic."""
+
+    topic: str
+    expected: str  # fully qualified node name
+    pinned: str | None = None  # the accepted writer's tag
+    tagging: bool = False  # the expected source has been seen tagging: untagged messages are foreign
+    expected_tags: set[str] = field(default_factory=set)  # GIDs of the expected node's writers (graph)
+    foreign_tags: dict[str, str] = field(default_factory=dict)  # tag -> node name ("?" not in the graph)
+    foreign_nodes: set[str] = field(default_factory=set)  # non-expected publishers seen in the graph
+    only_expected: bool = False  # every publisher on the topic is the expected node
+    queried: float = -1.0
+
+
+@dataclass
+class GuardCounters:
+    foreign: dict[str, int] = field(default_factory=dict)  # topic -> samples dropped (foreign publisher)
+    malformed: dict[str, int] = field(default_factory=dict)  # topic -> samples dropped by the validator
+    callback_errors: int = 0
+    source_changes: int = 0  # pinned writer replaced (the expected node restarted)
+
+
+class InputGuard:
+    """Pinning, stamp gate, validation and exception boundary for one node's subscriptions (module docstring)."""
+
+    def __init__(
+        self,
+        node: Node,
+        values: Mapping[str, Any],
+        topics_read: Iterable[str],
+        *,
+        dt: float,
+        lockstep: bool,
+    ) -> None:
+        self.node = node
+        self.rules = StampRules.from_seconds(dt, lockstep, float(values[TOLERANCE_KEY]))
+        self.gate = StampGate(self.rules)
+        self.counters = GuardCounters()
+        self._pins = {t: _Pin(t, n) for t, n in expected_sources(values, topics_read).items()}
+        self._burst = 0  # exceptions in the current burst
+        self._reported: set[tuple[str, str]] = set()  # (topic, foreign node) already logged
+        self._lockstep = lockstep
+        self._diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        node.create_timer(GRAPH_POLL_S, self.protect("graph poll", self._poll_graph), clock=steady)
+
+    # ---- set-up --------------------------------------------------------------------------------
+    def create_publisher(self, msg_type: Any, topic: str, qos: QoSProfile | int) -> TaggedPublisher:
+        return TaggedPublisher(self.node, msg_type, topic, qos)
+
+    def subscribe(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[Any], None],
+        qos: QoSProfile | int,
+        *,
+        validate: Validator | None = None,
+        stamped: bool = True,
+    ) -> Any:
+        """create_subscription with the guard in front of `callback` (module docstring)."""
+        return self.node.create_subscription(msg_type, topic, self.wrap(topic, callback, validate, stamped), qos)
+
+    def trust(self, node_name: str) -> None:
+        """Tests: take `node_name` as the expected publisher of every pinned topic (a fake peer)."""
+        for pin in self._pins.values():
+            pin.expected = qualified(node_name)
+            pin.pinned, pin.tagging, pin.queried = None, False, -1.0
+            pin.expected_tags.clear()
+            pin.foreign_tags.clear()
+
+    # ---- per message ---------------------------------------------------------------------------
+    def wrap(
+        self, topic: str, callback: Callable[[Any], None], validate: Validator | None = None, stamped: bool = True
+    ) -> Callable[[Any], None]:
+        pin = self._pins.get(topic)
+        gate = self.gate
+        lockstep = self._lockstep
+
+        def on_message(msg: Any) -> None:
+            try:
+                if pin is not None and not self._admit(pin, msg, stamped):
+                    return
+                if stamped:
+                    st = msg.header.stamp
+                    ns = int(st.sec) * NS_PER_S + int(st.nanosec) if 0 <= st.nanosec < NS_PER_S else None
+                    if gate.check(topic, ns, 0 if lockstep else time.monotonic_ns()) is not Verdict.OK:
+                        return
+                if validate is not None:
+                    why = validate(msg)
+                    if why is not None:
+                        self._malformed(topic, why)
+                        return
+                callback(msg)
+                if self._burst:
+                    self._end_burst()
+            except (ExternalShutdownException, MemoryError):
+                raise
+            except Exception:
+                self._exception(topic)
+
+        return on_message
+
+    def protect(self, what: str, callback: Callable[[], Any]) -> Callable[[], None]:
+        """The same exception boundary for a timer or another zero-argument callback."""
+
+        def guarded() -> None:
+            try:
+                callback()
+                if self._burst:
+                    self._end_burst()
+            except (ExternalShutdownException, MemoryError):
+                raise
+            except Exception:
+                self._exception(what)
+
+        return guarded
+
+    def _admit(self, pin: _Pin, msg: Any, stamped: bool) -> bool:
+        tag: str | None = None
+        if stamped:
+            head = msg.header
+            base, tag = split_tag(head.frame_id)
+            if tag is not None:
+                head.frame_id = base
+        if tag is None:
+            if not pin.tagging and pin.only_expected:
+                return True
+            if not pin.tagging and pin.queried < 0:
+                self._query(pin)
+                if pin.only_expected:
+                    return True
+            return self._foreign(pin, None)
+        if tag == pin.pinned:
+            return True
+        if tag in pin.foreign_tags:
+            return self._foreign(pin, tag)
+        if tag not in pin.expected_tags:
+            self._query(pin)
+        if tag in pin.expected_tags:
+            if pin.pinned is not None and pin.pinned in pin.expected_tags:
+                return self._foreign(pin, tag)  # a second writer of the expected name: the pinned one stays
+            if pin.pinned is not None:
+                self.counters.source_changes += 1
+                self.gate.reset()  # the expected node was replaced (restarted): its stamps start afresh
+                self.node.get_logger().warning(
+                    f"{pin.topic}: the expected publisher {pin.expected} has a new writer (restarted?); "
+                    "stamp discipline restarted"
+                )
+            pin.pinned, pin.tagging = tag, True
+            return True
+        return self._foreign(pin, tag)
+
+    def _query(self, pin: _Pin, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and pin.queried >= 0 and now - pin.queried < _REQUERY_S:
+            return
+        pin.queried = now
+        infos = self.node.get_publishers_info_by_topic(pin.topic)
+        expected = {gid_hex(i.endpoint_gid) for i in infos if _fqn(i) == pin.expected}
+        others = {gid_hex(i.endpoint_gid): _fqn(i) for i in infos if _fqn(i) != pin.expected}
+        pin.expected_tags = expected
+        pin.only_expected = bool(expected) and not others
+        new = set(others.values()) - pin.foreign_nodes
+        pin.foreign_nodes |= set(others.values())
+        if len(pin.foreign_tags) > _MAX_FOREIGN_TAGS:
+            pin.foreign_tags.clear()
+        pin.foreign_tags.update(others)
+        for name in sorted(new):
+            self._report(pin.topic, name, "publishes on a ring topic")
+
+    def _poll_graph(self) -> None:
+        before = {t: set(p.foreign_nodes) for t, p in self._pins.items()}
+        for pin in self._pins.values():
+            self._query(pin, force=True)
+        if any(p.foreign_nodes != before[t] for t, p in self._pins.items()):
+            self.publish_status()
+
+    def _foreign(self, pin: _Pin, tag: str | None) -> bool:
+        c = self.counters.foreign
+        c[pin.topic] = c.get(pin.topic, 0) + 1
+        if tag is not None and tag not in pin.foreign_tags and tag not in pin.expected_tags:
+            pin.foreign_tags[tag] = "?"  # a writer not in the graph (a replayed recording's old tag)
+            self._report(pin.topic, "?", f"sent a sample tagged by writer {tag}, which is not on the graph")
+        elif tag is None and (pin.topic, "(untagged)") not in self._reported:
+            self._report(pin.topic, "(untagged)", "sent untagged samples while other publishers are on the topic")
+        return False
+
+    def _report(self, topic: str, name: str, what: str) -> None:
+        if (topic, name) in self._reported:
+            return
+        self._reported.add((topic, name))
+        pin = self._pins[topic]
+        self.node.get_logger().warning(
+            f"foreign publisher on {topic}: {name} {what}; only samples of {pin.expected} are used, "
+            "the others are dropped and counted (docs/security.md)"
+        )
+
+    def _malformed(self, topic: str, why: str) -> None:
+        c = self.counters.malformed
+        n = c[topic] = c.get(topic, 0) + 1
+        if n == 1:
+            self.node.get_logger().warning(f"{topic}: malformed message dropped ({why}); further ones are counted")
+
+    def _exception(self, where: str) -> None:
+        self.counters.callback_errors += 1
+        self._burst += 1
+        if self._burst == 1:
+            self.node.get_logger().error(
+                f"exception in a callback ({where}), caught at the node's boundary; the node carries on "
+                f"(further exceptions are counted until a callback succeeds):\n{traceback.format_exc()}"
+            )
+
+    def _end_burst(self) -> None:
+        self.node.get_logger().warning(
+            f"{self._burst} callback exception(s) in the last burst; callbacks succeed again"
+        )
+        self._burst = 0
+
+    # ---- diagnostics ---------------------------------------------------------------------------
+    def values(self) -> dict[str, str]:
+        c = self.counters
+        return {
+            "foreign_messages": ",".join(f"{t}={n}" for t, n in sorted(c.foreign.items())),
+            "foreign_publishers": ",".join(
+                f"{t}={'|'.join(sorted(p.foreign_nodes))}" for t, p in sorted(self._pins.items()) if p.foreign_nodes
+            ),
+            "stamps_dropped": self.gate.summary(),
+            "malformed_messages": ",".join(f"{t}={n}" for t, n in sorted(c.malformed.items())),
+            "callback_errors": str(c.callback_errors),
+            "source_changes": str(c.source_changes),
+            "expected_sources": ",".join(f"{t}={p.expected}" for t, p in sorted(self._pins.items())),
+        }
+
+    def level(self) -> tuple[bytes, str]:
+        c = self.counters
+        foreign = {t: sorted(p.foreign_nodes) for t, p in self._pins.items() if p.foreign_nodes}
+        if c.callback_errors:
+            return DiagnosticStatus.ERROR, f"{c.callback_errors} callback exception(s) caught (see the log)"
+        if foreign or c.foreign:
+            named = "; ".join(f"{t}: {', '.join(n)}" for t, n in sorted(foreign.items()))
+            return (
+                DiagnosticStatus.WARN,
+                f"foreign publishers on ring inputs ({named}); {sum(c.foreign.values())} samples dropped",
+            )
+        if self.gate.dropped() or c.malformed:
+            return DiagnosticStatus.WARN, "inputs dropped by the stamp discipline or as malformed"
+        return DiagnosticStatus.OK, "inputs from the expected publishers only"
+
+    def status(self) -> DiagnosticStatus:
+        """The guard's status, appended by the node to each of its /diagnostics arrays."""
+        level, message = self.level()
+        status = DiagnosticStatus(
+            level=level, name=f"{self.node.get_name()}: input guard", message=message, hardware_id="eha"
+        )
+        status.values = [KeyValue(key=k, value=v) for k, v in self.values().items()]
+        return status
+
+    def publish_status(self) -> None:
+        """Publish the guard's status at once (a foreign publisher appeared)."""
+        arr = DiagnosticArray(status=[self.status()])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self._diag.publish(arr)
+
+
+def parse_counts(value: str) -> dict[str, int]:
+    """{topic: n} from a "topic=n,..." value of the guard's /diagnostics."""
+    out: dict[str, int] = {}
+    for item in filter(None, value.split(",")):
+        topic, _, n = item.rpartition("=")
+        if topic and n.isdigit():
+            out[topic] = int(n)
+    return out
