@@ -52,6 +52,7 @@ TAG_LEN = 32  # hex digits of a 16-byte GID
 GRAPH_POLL_S = 0.2  # s (wall) between graph polls for new publishers on the pinned topics
 _REQUERY_S = 0.05  # s (wall): at most one graph query per topic this often for an unknown tag
 _MAX_FOREIGN_TAGS = 4096  # cached foreign tags (cleared when full)
+_UNKNOWN = "_NODE_NAME_UNKNOWN_"  # rmw's name for a writer whose node info has not arrived yet
 Validator = Callable[[Any], str | None]
 
 
@@ -231,6 +232,21 @@ class InputGuard:
 
         return guarded
 
+    def raw_filter(self, topic: str) -> Callable[[bytes], bool] | None:
+        """For a raw (CDR) subscription with a std_msgs/Header first (JointState, FluidPressure): a function
+        saying whether a serialized message comes from the expected publisher (None: topic not pinned)."""
+        pin = self._pins.get(topic)
+        if pin is None:
+            return None
+
+        def admit(data: bytes) -> bool:
+            # CDR: 4 bytes encapsulation, int32 sec, uint32 nanosec, uint32 length (with the NUL), frame_id
+            n = int.from_bytes(data[12:16], "little" if data[1:2] == b"\x01" else "big") if len(data) >= 16 else 0
+            frame = data[16 : 16 + max(n - 1, 0)].decode("utf-8", "replace")
+            return self._admit_tag(pin, split_tag(frame)[1])
+
+        return admit
+
     def _admit(self, pin: _Pin, msg: Any, stamped: bool) -> bool:
         tag: str | None = None
         if stamped:
@@ -238,6 +254,9 @@ class InputGuard:
             base, tag = split_tag(head.frame_id)
             if tag is not None:
                 head.frame_id = base
+        return self._admit_tag(pin, tag)
+
+    def _admit_tag(self, pin: _Pin, tag: str | None) -> bool:
         if tag is None:
             if not pin.tagging and pin.only_expected:
                 return True
@@ -272,10 +291,13 @@ class InputGuard:
             return
         pin.queried = now
         infos = self.node.get_publishers_info_by_topic(pin.topic)
-        expected = {gid_hex(i.endpoint_gid) for i in infos if _fqn(i) == pin.expected}
-        others = {gid_hex(i.endpoint_gid): _fqn(i) for i in infos if _fqn(i) != pin.expected}
+        # A writer whose node is not discovered yet (the graph names it _NODE_NAME_UNKNOWN_) is neither
+        # expected nor foreign: its samples wait (dropped, not cached) until its name is known.
+        known = [i for i in infos if i.node_name != _UNKNOWN]
+        expected = {gid_hex(i.endpoint_gid) for i in known if _fqn(i) == pin.expected}
+        others = {gid_hex(i.endpoint_gid): _fqn(i) for i in known if _fqn(i) != pin.expected}
         pin.expected_tags = expected
-        pin.only_expected = bool(expected) and not others
+        pin.only_expected = bool(expected) and not others and len(known) == len(infos)
         new = set(others.values()) - pin.foreign_nodes
         pin.foreign_nodes |= set(others.values())
         if len(pin.foreign_tags) > _MAX_FOREIGN_TAGS:
@@ -295,7 +317,8 @@ class InputGuard:
         c = self.counters.foreign
         c[pin.topic] = c.get(pin.topic, 0) + 1
         if tag is not None and tag not in pin.foreign_tags and tag not in pin.expected_tags:
-            pin.foreign_tags[tag] = "?"  # a writer not in the graph (a replayed recording's old tag)
+            # A writer not on the graph (a replayed recording's old tag), or not discovered yet: not cached,
+            # the next unknown tag queries the graph again (at most every _REQUERY_S).
             self._report(pin.topic, "?", f"sent a sample tagged by writer {tag}, which is not on the graph")
         elif tag is None and (pin.topic, "(untagged)") not in self._reported:
             self._report(pin.topic, "(untagged)", "sent untagged samples while other publishers are on the topic")

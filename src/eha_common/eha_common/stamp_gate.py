@@ -26,8 +26,8 @@ everything (the node's expected publisher was replaced, e.g. the plant restarted
 Hand-derived example (dt = 1 ms, lockstep, tolerance 0.5 s):
     gate.check("a", 0) OK; gate.check("a", 1_000_000) OK; gate.check("a", 0) OLD;
     gate.check("b", 502_000_000) OK (ring time 1 ms: expected 2 ms, exactly 500 ms ahead);
-    gate.check("a", 1_003_000_001) OFF_GRID; gate.check("a", 1_003_000_001 - 1) AHEAD (500 ms + 1 ms past
-    the expected 503 ms).
+    gate.check("a", 1_003_000_001) OFF_GRID; gate.check("a", 1_004_000_000) AHEAD (501 ms past the expected
+    503 ms); gate.check("a", 1_003_000_000) OK (exactly the tolerance).
 """
 
 from __future__ import annotations

@@ -183,6 +183,7 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
         "death_time_s": res.death_sim_time_s,
         "interrupted": res.interrupted,
         "stalled": res.stalled,
+        "foreign_messages": res.foreign_messages,
     }
     if res.interrupted:
         print(f"    interrupted; bag {bag} holds everything received ({res.messages} messages)", file=sys.stderr)

@@ -1,8 +1,10 @@
 """Run one scenario variant through the ROS 2 graph: four node processes (or one composed process), the
 recorder in this process, a clean stop at the scenario's end, on Ctrl-C / SIGTERM, or when a node dies.
 
-Lockstep: the plant owns sim time (`stop_time` = the scenario duration); the run is complete when the
-command answering the last sample has been seen (it is the last message of the chain). Realtime: the run
+Lockstep: the plant owns sim time (`stop_time` = the scenario duration); the run is complete when the plant's
+last sample (its truth message, from the plant's own writer) and the controller's command answering it have
+been seen; samples of any other publisher on those topics are dropped and counted (eha_common.input_guard),
+so a forged command stamp cannot end a run. Realtime: the run
 lasts `duration` wall seconds after the plant's first sample. At every end (also after a node died or on
 Ctrl-C) the runner stops the plant stepping (`/plant_sim/stop`) and waits until its recorder holds the
 plant's last sample and the command answering it before the nodes exit: a recorder lagging behind on a
@@ -58,6 +60,9 @@ class GraphRunResult:
     stalled: bool = False
     catch_up_s: float = 0.0  # wall s the recorder needed at the end to take the plant's last sample
     logs: dict[str, str] = field(default_factory=dict)
+    # Samples from foreign publishers on ring topics seen during the run (dropped), by topic: the most any
+    # one receiver (a node's input guard, this runner, its recorder) counted (docs/security.md).
+    foreign_messages: dict[str, int] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -201,6 +206,7 @@ def run_graph(
 
     from eha_bringup.recording.recorder import BagRecorder
     from eha_common import topics
+    from eha_common.input_guard import InputGuard
 
     if mode not in ("lockstep", "realtime"):
         raise CommandError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
@@ -241,18 +247,30 @@ def run_graph(
         executor = EventsExecutor(context=ctx)
         recorder: BagRecorder | None = None
         if not composed:
-            recorder = BagRecorder(bag_dir, context=ctx, use_sim_time=False, custom_data=custom)
+            recorder = BagRecorder(
+                bag_dir, context=ctx, use_sim_time=False, custom_data=custom, sources=_guard_values(params)
+            )
             recorder.node.get_logger().set_level(LoggingSeverity.WARN)
             executor.add_node(recorder.node)
         last_cmd_ns = [-1]
+        last_truth_ns = [-1]
         first_sample_wall = [0.0]
 
         def on_command(msg: JointState) -> None:
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             last_cmd_ns[0] = max(last_cmd_ns[0], ns)
 
+        def on_truth(msg: JointState) -> None:
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            last_truth_ns[0] = max(last_truth_ns[0], ns)
+
         watch = rclpy.create_node("eha_run_watch", context=ctx, start_parameter_services=False)
-        watch.create_subscription(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
+        # Pinned like the nodes' inputs: only the controller's commands and the plant's own samples count.
+        guard = InputGuard(
+            watch, _guard_values(params), (topics.COMMAND, topics.TRUTH), dt=1e-3, lockstep=mode == "lockstep"
+        )
+        guard.subscribe(JointState, topics.COMMAND, on_command, topics.RELIABLE_QOS)
+        guard.subscribe(JointState, topics.TRUTH, on_truth, topics.RELIABLE_QOS)
         matched = _MatchedReports()
         watch.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, matched.on_diagnostics, topics.RELIABLE_QOS)
         executor.add_node(watch)
@@ -301,7 +319,8 @@ def run_graph(
                             launcher.kill(node)
                             killed.add(node)
                     if mode == "lockstep":
-                        if last_cmd_ns[0] >= stop_ns and not composed:  # composed: ends when its process exits
+                        # The plant's own last sample and its answer (composed: ends when its process exits).
+                        if min(last_truth_ns[0], last_cmd_ns[0]) >= stop_ns and not composed:
                             break
                         if sim_ns != last_progress_ns:
                             last_progress_ns, last_progress_wall = sim_ns, now
@@ -338,6 +357,9 @@ def run_graph(
                 drain_end = time.monotonic() + 0.2
                 while time.monotonic() < drain_end:
                     executor.spin_once(timeout_sec=0.02)
+                result.foreign_messages = _merge_counts(guard.counters.foreign, *matched.foreign.values())
+                if recorder is not None:
+                    result.foreign_messages = _merge_counts(result.foreign_messages, recorder.foreign)
                 executor.remove_node(watch)
                 if recorder is not None:
                     executor.remove_node(recorder.node)
@@ -378,11 +400,18 @@ class _MatchedReports:
 
     def __init__(self) -> None:
         self.by_node: dict[str, dict[str, int]] = {}
+        self.foreign: dict[str, dict[str, int]] = {}  # status name -> its input guard's foreign_messages
 
     def on_diagnostics(self, msg: Any) -> None:
+        from eha_common.input_guard import parse_counts
         from eha_common.matched import KEY, parse_matched
 
         for status in msg.status:
+            if status.name.endswith(": input guard"):
+                for kv in status.values:
+                    if kv.key == "foreign_messages":
+                        self.foreign[status.name] = parse_counts(kv.value)
+                continue
             node = status.name.split(":", 1)[0].strip()
             for kv in status.values:
                 if kv.key != KEY:
@@ -498,6 +527,26 @@ def _catch_up(
             break
         executor.spin_once(timeout_sec=0.02)
     return time.monotonic() - t0
+
+
+def _guard_values(params: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The runner's input-guard settings: the expected sources as the nodes of this run are configured."""
+    values: dict[str, Any] = {"stamps.tolerance": 1.0}
+    for key in ("sources.plant", "sources.controller"):
+        for node in ("observer", "ftc_switch", "controller", "plant_sim"):
+            if key in params.get(node, {}):
+                values[key] = params[node][key]
+                break
+    return values
+
+
+def _merge_counts(*counts: Mapping[str, int]) -> dict[str, int]:
+    """Per topic, the largest of several receivers' counts (each receiver sees the same foreign stream)."""
+    out: dict[str, int] = {}
+    for c in counts:
+        for topic, n in c.items():
+            out[topic] = max(out.get(topic, 0), n)
+    return dict(sorted(out.items()))
 
 
 def _bag_message_count(bag_dir: Path) -> int:

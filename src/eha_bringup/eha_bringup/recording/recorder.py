@@ -46,6 +46,8 @@ from eha_bringup.bag import writer as bag_writer
 from eha_bringup.bag.message_types import message_class
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
 from eha_bringup.graph.qos import matching_qos, to_rosbags_qos
+from eha_common.input_guard import InputGuard
+from eha_common.sources import RING_SOURCES
 
 EHA_PREFIX = "/eha/"
 ALWAYS_RECORDED = ("/clock", "/diagnostics")
@@ -133,6 +135,9 @@ class BagRecorder:
     use_sim_time : stamp messages with ROS time (/clock) instead of system time
     depth : keep-last depth of the recording subscriptions
     custom_data : string key/values stored in the bag's metadata (`custom_data`, e.g. the run's scenario)
+    sources : `sources.*` values (eha_common.sources) when the recorder belongs to a known graph (`eha run`):
+        samples of other publishers on ring topics are then not recorded, only counted (`foreign`);
+        None (`eha record`): everything on the selected topics is recorded
     """
 
     def __init__(
@@ -147,6 +152,7 @@ class BagRecorder:
         use_sim_time: bool = False,
         depth: int = 1000,
         custom_data: Mapping[str, str] | None = None,
+        sources: Mapping[str, Any] | None = None,
     ) -> None:
         self.path = Path(output)
         if self.path.exists():
@@ -189,6 +195,10 @@ class BagRecorder:
             shutil.rmtree(self.path, ignore_errors=True)
             raise
         self._own_names = {(self.node.get_name(), self.node.get_namespace())}
+        self._guard: InputGuard | None = None
+        if sources is not None:  # source pinning of the ring topics (eha_common.input_guard)
+            values = {"stamps.tolerance": 1.0, **sources}
+            self._guard = InputGuard(self.node, values, RING_SOURCES, dt=1e-3, lockstep=True)
         self._timers = [
             self.node.create_timer(discovery_period, self.discover),
             self.node.create_timer(flush_period, self.flush),
@@ -196,6 +206,11 @@ class BagRecorder:
         self.discover()
 
     # ---- state ------------------------------------------------------------------------------
+    @property
+    def foreign(self) -> dict[str, int]:
+        """Samples of foreign publishers not recorded, by topic (pinned recorders only)."""
+        return dict(self._guard.counters.foreign) if self._guard is not None else {}
+
     @property
     def received(self) -> int:
         return sum(r.count for r in self._recordings.values())
@@ -313,8 +328,13 @@ class BagRecorder:
         conn = rec.connection
         lock = self._lock
         sim = self._use_sim_time
+        # Only header-first types carry the writer tag (std_msgs Bool / String cannot be attributed: recorded).
+        tagged = rec.msgtype in ("sensor_msgs/msg/JointState", "sensor_msgs/msg/FluidPressure")
+        admit = self._guard.raw_filter(rec.topic) if self._guard is not None and tagged else None
 
         def on_message(data: bytes) -> None:
+            if admit is not None and not admit(data):
+                return  # a foreign publisher's sample: counted by the guard, not recorded
             stamp = clock.now().nanoseconds if sim else time.time_ns()
             with lock:
                 if self._closed:

@@ -1,0 +1,117 @@
+"""An outside node floods every /eha input topic with hostile, well-typed messages during a graph run
+(test/foreign_flood.py: non-finite and huge values, wrong `name` arrays, stamps 0, 5 s past, 1e5 s future and
+the current sample, forged writer tags, ~1 kHz on each topic). Source pinning drops all of it
+(eha_common.input_guard, docs/security.md):
+
+- lockstep: the run completes its full duration and its truth, estimate, d^s, feedback and commands are bit
+  for bit those of the in-process run; every node is alive at the end; the runner's JSON counts the foreign
+  messages by topic;
+- realtime: every node alive, the switch does not leave the sensor before the fault, the fault is detected.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eha_bringup.graph.run import run_graph
+from eha_bringup.results.report import read_run
+from eha_bringup.scenario.closed_loop import run_inprocess
+from eha_bringup.scenario.definition import load_scenario
+from eha_common import topics
+from eha_common.testing import random_domain_id
+
+FAULT_AT = 2.6
+SCENARIO = f"""
+scenario:
+  description: short additive-fault run under a foreign flood
+  duration: 3.5
+  seed: 11
+  variants:
+    ftc_on: {{ftc_switch: {{enabled: true}}}}
+plant_sim:
+  ros__parameters:
+    faults:
+      names: [additive]
+      additive: {{kind: step, sensor: position, start: {FAULT_AT}, end: .inf, value: 0.1}}
+controller:
+  ros__parameters:
+    reference: {{type: sine}}
+"""
+FLOODED = (topics.POSITION, *topics.PRESSURES, topics.COMMAND, topics.ESTIMATE, topics.FAULT_ESTIMATE, topics.FEEDBACK)
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    path = tmp_path_factory.mktemp("scen") / "flood.yaml"
+    path.write_text(SCENARIO)
+    return load_scenario(str(path))
+
+
+@pytest.fixture(autouse=True)
+def private_domain(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(random_domain_id()))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+class Flood:
+    """test/foreign_flood.py as a subprocess on the test's domain."""
+
+    def __enter__(self) -> Flood:
+        script = Path(__file__).with_name("foreign_flood.py")
+        self.p = subprocess.Popen(
+            [sys.executable, str(script), "1000"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        assert self.p.stdout is not None
+        line = self.p.stdout.readline()  # "flooding" once its publishers exist
+        assert "flooding" in line, line
+        time.sleep(0.5)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.p.terminate()
+        self.p.wait(timeout=20)
+
+
+@pytest.mark.ros
+def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    with Flood() as flood:
+        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep")
+        assert flood.p.poll() is None, "the flood ran through the whole run"
+    assert res.ok, res.logs
+    assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes  # every node alive to the end
+    assert res.sim_time_s == pytest.approx(3.5)  # the full duration: no forged stamp ended it
+    # Every flooded topic that a node or the runner reads: foreign samples counted (>= 1 s of ~1 kHz floods).
+    for topic in FLOODED:
+        assert res.foreign_messages.get(topic, 0) > 100, (topic, res.foreign_messages)
+    graph = read_run(tmp_path / "run").series
+    ref = run_inprocess(scenario, "ftc_on").series()
+    np.testing.assert_array_equal(graph.t, ref.t)
+    for field in ("position", "estimate", "fault_estimate", "command", "feedback"):
+        g, r = getattr(graph, field), getattr(ref, field)
+        assert np.array_equal(g, r, equal_nan=True), field  # bit for bit
+    np.testing.assert_array_equal(graph.flag, ref.flag)
+    assert ref.flag[ref.t >= FAULT_AT].any() and not ref.flag[ref.t < FAULT_AT].any()
+
+
+@pytest.mark.ros
+def test_realtime_run_under_a_flood_keeps_the_nodes_and_detects_the_fault(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    with Flood():
+        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="realtime")
+    assert res.dead_node is None and not res.stalled, res.logs
+    assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes
+    s = read_run(tmp_path / "run").series
+    before = s.t < FAULT_AT - 0.1
+    assert before.sum() > 1000
+    assert not s.flag[before].any(), "no forged flag raised the fault flag"
+    # Before the fault the switch forwards the sensor (no latch onto the estimate by a forged sample).
+    fb, pos = s.feedback[before], s.position[before]
+    both = np.isfinite(fb) & np.isfinite(pos)
+    assert both.sum() > 1000 and np.array_equal(fb[both], pos[both])
+    assert s.flag[s.t >= FAULT_AT].any(), "the scenario's fault is still detected"
+    assert res.foreign_messages.get(topics.COMMAND, 0) > 100
