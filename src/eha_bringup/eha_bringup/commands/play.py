@@ -50,7 +50,48 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         metavar="S",
         help="wait up to S seconds until every played topic (but /clock) has a subscriber",
     )
+    p.add_argument(
+        "--namespace",
+        metavar="NS",
+        help="publish every played topic under NS (e.g. /replay: /eha/command -> /replay/eha/command)",
+    )
+    p.add_argument(
+        "--remap",
+        action="append",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish recorded topic FROM on TO (repeatable; applied before --namespace)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="play even when a live node publishes the topics played (its subscribers drop the replay as foreign)",
+    )
+    p.add_argument(
+        "--live-check",
+        type=float,
+        default=1.5,
+        metavar="S",
+        help="seconds of graph discovery before deciding that no live node publishes the played topics",
+    )
     p.set_defaults(func=run)
+
+
+EXIT_LIVE = 2
+
+
+def topic_mapping(names: list[str], namespace: str | None, remaps: list[str]) -> dict[str, str]:
+    """Recorded topic -> published topic for --remap FROM:=TO (first) and --namespace NS (CommandError if bad)."""
+    explicit: dict[str, str] = {}
+    for item in remaps:
+        src, sep, dst = item.partition(":=")
+        if not sep or not src.startswith("/") or not dst.startswith("/"):
+            raise CommandError(f"--remap {item!r}: expected /from/topic:=/to/topic")
+        explicit[src] = dst
+    ns = "/" + namespace.strip("/") if namespace else ""
+    if namespace is not None and ns == "/":
+        raise CommandError("--namespace must name a namespace, e.g. /replay")
+    return {n: ns + explicit.get(n, n) for n in names if ns or n in explicit}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,12 +127,24 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     player = None
     try:
+        names = [t.name for t in schedule.topics] + [topics.CLOCK]  # type: ignore[attr-defined]
         player = BagPlayer(
             schedule,  # type: ignore[arg-type]
             rate=args.rate,
             loop=args.loop,
             generate_clock=args.clock == "on",
+            rename=topic_mapping(names, args.namespace, args.remap),
         )
+        live = player.live_publishers(args.live_check)
+        if live and not args.force:
+            named = "; ".join(f"{t} by {', '.join(n)}" for t, n in sorted(live.items()))
+            print(
+                f"eha play: refused: a live graph publishes the topics this bag would play ({named}). Replaying "
+                "into it would mix two sources on one topic. Use --namespace /replay (or --remap) to play "
+                "elsewhere, or --force to play anyway (the live nodes drop the replay as a foreign publisher).",
+                file=sys.stderr,
+            )
+            return EXIT_LIVE
         for t in player.schedule.topics:
             q = t.qos
             print(

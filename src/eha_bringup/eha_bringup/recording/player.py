@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,6 +27,7 @@ from eha_bringup.bag.message_types import message_class
 from eha_bringup.bag.reader import QosInfo
 from eha_bringup.recording.playback import Schedule
 from eha_common import topics
+from eha_common.input_guard import TAG_LEN, TAG_SEP, TaggedPublisher
 
 _RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
@@ -75,6 +76,19 @@ class PlaySummary:
         return "\n".join(lines)
 
 
+def retag(data: bytes, gid: str) -> bytes:
+    """A serialized header-first message (JointState, FluidPressure) with its writer tag replaced by `gid`
+    (32 hex digits, eha_common.input_guard); unchanged when it carries no tag. The tag keeps its length, so
+    nothing after it moves (CDR alignment)."""
+    if len(data) < 16 or len(gid) != TAG_LEN:
+        return data
+    n = int.from_bytes(data[12:16], "little" if data[1:2] == b"\x01" else "big")
+    end = 16 + n - 1  # frame_id bytes end here (before the NUL)
+    if n - 1 < TAG_LEN + 1 or end > len(data) or data[end - TAG_LEN - 1 : end - TAG_LEN] != TAG_SEP.encode():
+        return data
+    return data[: end - TAG_LEN] + gid.encode() + data[end:]
+
+
 class BagPlayer:
     """Publishes a schedule (module docstring). Call `play()`; `destroy()` when done."""
 
@@ -87,6 +101,7 @@ class BagPlayer:
         loop: bool = False,
         generate_clock: bool = False,
         node_name: str | None = None,
+        rename: Mapping[str, str] | None = None,
     ) -> None:
         if not rate > 0:
             raise ValueError(f"rate must be > 0, got {rate}")
@@ -99,15 +114,51 @@ class BagPlayer:
             start_parameter_services=False,
             enable_rosout=False,
         )
-        self._pubs: list[Any] = [
-            self.node.create_publisher(message_class(t.msgtype), t.name, qos_profile(t.qos)) for t in schedule.topics
+        # `rename`: recorded topic -> topic to publish on (eha play --namespace / --remap).
+        self.rename = dict(rename or {})
+        # Tagged publishers (eha_common.input_guard): a recorded writer tag in header.frame_id is replaced by this
+        # player's own writer GID (same length, the CDR stays aligned), so the replay is attributed to the player.
+        self._tagged = [
+            TaggedPublisher(self.node, message_class(t.msgtype), self.rename.get(t.name, t.name), qos_profile(t.qos))
+            for t in schedule.topics
         ]
+        self._pubs: list[Any] = [tp.publisher for tp in self._tagged]
         self._clock_pub = None
         if generate_clock and not any(t.name == topics.CLOCK for t in schedule.topics):
             from rosgraph_msgs.msg import Clock
 
             self._clock_msg = Clock
-            self._clock_pub = self.node.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)
+            clock_topic = self.rename.get(topics.CLOCK, topics.CLOCK)
+            self._clock_pub = self.node.create_publisher(Clock, clock_topic, topics.CLOCK_QOS)
+
+    @property
+    def published_topics(self) -> list[str]:
+        """The topics this player publishes on (after renaming), /clock included when it generates it."""
+        out = [p.topic_name for p in self._pubs]
+        if self._clock_pub is not None:
+            out.append(self._clock_pub.topic_name)
+        return out
+
+    def live_publishers(self, wait_s: float) -> dict[str, list[str]]:
+        """Other publishers on the topics this player would publish on: topic -> node names. Polls the graph for
+        up to `wait_s` (discovery of a live graph takes a moment) and returns as soon as one is seen."""
+        me = (self.node.get_name(), self.node.get_namespace())
+        deadline = time.monotonic() + wait_s
+        while True:
+            live: dict[str, list[str]] = {}
+            for topic in self.published_topics:
+                names = sorted(
+                    {
+                        (i.node_namespace.rstrip("/") + "/" + i.node_name)
+                        for i in self.node.get_publishers_info_by_topic(topic)
+                        if (i.node_name, i.node_namespace) != me
+                    }
+                )
+                if names:
+                    live[topic] = names
+            if live or time.monotonic() >= deadline:
+                return live
+            time.sleep(0.05)
 
     def publisher_qos(self, topic: str) -> QoSProfile:
         for t, p in zip(self.schedule.topics, self._pubs, strict=True):
@@ -143,6 +194,7 @@ class BagPlayer:
         tidx = s.topic_index.tolist()
         stamps = s.stamp_ns.tolist()
         pubs = self._pubs
+        tags = [tp.gid for tp in self._tagged]
         clock_pub = self._clock_pub
         inv = 1.0 / (self.rate * 1e9)
         started = time.monotonic()
@@ -164,7 +216,7 @@ class BagPlayer:
                     msg.clock.sec, msg.clock.nanosec = divmod(last_clock, 1_000_000_000)
                     clock_pub.publish(msg)
                 k = tidx[i]
-                pubs[k].publish(s.payload(i))
+                pubs[k].publish(retag(s.payload(i), tags[k]))
                 counts[k] += 1
                 late = time.monotonic() - due
                 summary.max_late_s = max(summary.max_late_s, late)
