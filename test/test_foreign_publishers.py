@@ -62,27 +62,34 @@ def private_domain(monkeypatch: pytest.MonkeyPatch) -> None:
 class Flood:
     """test/foreign_flood.py as a subprocess on the test's domain."""
 
+    def __init__(self, log: Path) -> None:
+        self.log = log
+
     def __enter__(self) -> Flood:
         script = Path(__file__).with_name("foreign_flood.py")
-        self.p = subprocess.Popen(
-            [sys.executable, str(script), "1000"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-        )
-        assert self.p.stdout is not None
-        line = self.p.stdout.readline()  # "flooding" once its publishers exist
-        assert "flooding" in line, line
+        self.out = self.log.open("w")
+        self.p = subprocess.Popen([sys.executable, str(script), "1000"], stdout=self.out, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60.0
+        while "flooding" not in self.text() and time.monotonic() < deadline:  # its publishers exist
+            assert self.p.poll() is None, self.text()
+            time.sleep(0.05)
         time.sleep(0.5)
         return self
+
+    def text(self) -> str:
+        return self.log.read_text()
 
     def __exit__(self, *exc: object) -> None:
         self.p.terminate()
         self.p.wait(timeout=20)
+        self.out.close()
 
 
 @pytest.mark.ros
 def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    with Flood() as flood:
+    with Flood(tmp_path / "flood.log") as flood:
         res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep")
-        assert flood.p.poll() is None, "the flood ran through the whole run"
+        assert flood.p.poll() is None, f"the flood ran through the whole run: {flood.text()}"
     assert res.ok, res.logs
     assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes  # every node alive to the end
     assert res.sim_time_s == pytest.approx(3.5)  # the full duration: no forged stamp ended it
@@ -101,8 +108,9 @@ def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path:
 
 @pytest.mark.ros
 def test_realtime_run_under_a_flood_keeps_the_nodes_and_detects_the_fault(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    with Flood():
+    with Flood(tmp_path / "flood.log") as flood:
         res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="realtime")
+        assert flood.p.poll() is None, flood.text()
     assert res.dead_node is None and not res.stalled, res.logs
     assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes
     s = read_run(tmp_path / "run").series

@@ -156,6 +156,7 @@ class InputGuard:
         self._burst = 0  # exceptions in the current burst
         self._reported: set[tuple[str, str]] = set()  # (topic, foreign node) already logged
         self._lockstep = lockstep
+        self._trusted: dict[str, list[Callable[[Any], None]]] = {}  # topic -> callbacks without pinning (tests)
         self._diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(GRAPH_POLL_S, self.protect("graph poll", self._poll_graph), clock=steady)
@@ -194,6 +195,9 @@ class InputGuard:
         lockstep = self._lockstep
 
         def on_message(msg: Any) -> None:
+            deliver(msg, pin)
+
+        def deliver(msg: Any, pin: _Pin | None) -> None:
             try:
                 if pin is not None and not self._admit(pin, msg, stamped):
                     return
@@ -212,10 +216,17 @@ class InputGuard:
                     self._end_burst()
             except (ExternalShutdownException, MemoryError):
                 raise
-            except Exception:
+            except Exception:  # the node's boundary: counted, logged, the node carries on
                 self._exception(topic)
 
+        self._trusted.setdefault(topic, []).append(lambda msg: deliver(msg, None))
         return on_message
+
+    def deliver(self, topic: str, msg: Any) -> None:
+        """Tests (the fuzz test): hand `msg` to every callback on `topic` as if it came from the pinned source
+        (stamp discipline, validation and boundary apply; no graph involved)."""
+        for callback in self._trusted.get(topic, []):
+            callback(msg)
 
     def protect(self, what: str, callback: Callable[[], Any]) -> Callable[[], None]:
         """The same exception boundary for a timer or another zero-argument callback."""
@@ -227,7 +238,7 @@ class InputGuard:
                     self._end_burst()
             except (ExternalShutdownException, MemoryError):
                 raise
-            except Exception:
+            except Exception:  # boundary (module docstring)
                 self._exception(what)
 
         return guarded
