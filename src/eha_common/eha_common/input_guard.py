@@ -24,7 +24,7 @@ Every subscription made through the guard runs, per message, before the node's c
    SystemExit and MemoryError still end the process, docs/safety.md), counted, logged with its traceback once
    per burst (a burst ends at the next callback that returns normally), and the node carries on.
 
-The guard's status (`<node>: input guard`, `status()`) is the second status of each of the node's /diagnostics
+The guard's status (`input guard: <node>`, `status()`) is the second status of each of the node's /diagnostics
 arrays; it is also published at once when a graph poll (every `GRAPH_POLL_S`) sees a new foreign publisher.
 """
 
@@ -400,7 +400,7 @@ class InputGuard:
         """The guard's status, appended by the node to each of its /diagnostics arrays."""
         level, message = self.level()
         status = DiagnosticStatus(
-            level=level, name=f"{self.node.get_name()}: input guard", message=message, hardware_id="eha"
+            level=level, name=f"input guard: {self.node.get_name()}", message=message, hardware_id="eha"
         )
         status.values = [KeyValue(key=k, value=v) for k, v in self.values().items()]
         return status

@@ -42,12 +42,15 @@ PISTON = "piston"
 PUMP_MOTOR = "pump_motor"
 
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data  # best effort, keep last 5, volatile
-# Keep all: a reliable keep-last writer overwrites what a slow reader (the recorder on a loaded machine) has
-# not acknowledged yet and the sample is lost; keep-all holds it until every reader has it. (depth is
-# ignored under KEEP_ALL; it is what tools that copy this profile as keep-last get.)
+# Keep last, deep: the writer holds the last RELIABLE_DEPTH samples (10 s at 1 kHz) until every reader has
+# acknowledged them, so a slow reader (the recorder on a loaded machine) loses nothing, while a reader that
+# stops reading altogether (a SIGSTOPped tool) costs at most that many samples of memory and never blocks
+# the writer: a keep-all writer would block each publish (Fast DDS max_blocking_time) once its history is
+# full of samples the stalled reader never acknowledges, stalling the 1 kHz loop (docs/security.md).
+RELIABLE_DEPTH = 10_000
 RELIABLE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL,
-    depth=1000,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=RELIABLE_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -407,7 +407,7 @@ class _MatchedReports:
         from eha_common.matched import KEY, parse_matched
 
         for status in msg.status:
-            if status.name.endswith(": input guard"):
+            if status.name.startswith("input guard: "):
                 for kv in status.values:
                     if kv.key == "foreign_messages":
                         self.foreign[status.name] = parse_counts(kv.value)
