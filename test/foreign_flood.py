@@ -56,6 +56,14 @@ def main() -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    failed = [0]
+
+    def send(pub: object, msg: object) -> None:
+        try:
+            pub.publish(msg)  # type: ignore[attr-defined]
+        except Exception:  # a writer that cannot deliver (its readers drop its samples): keep flooding
+            failed[0] += 1
+
     print("flooding", flush=True)
     period = 1.0 / rate
     nxt = time.monotonic()
@@ -75,19 +83,20 @@ def main() -> int:
             m.name = list(names) if chosen is None else list(chosen)
             vals = [value, 1.0, value][: max(len(m.name), 1)]
             setattr(m, field, vals)
-            pub.publish(m)
+            send(pub, m)
         for pub in ppubs:
             p = FluidPressure()
             p.header.stamp.sec, p.header.stamp.nanosec = sec, nsec
             p.header.frame_id = FORGED_TAG if i % 4 == 1 else ""
             p.fluid_pressure = value
-            pub.publish(p)
+            send(pub, p)
         nxt += period
         delay = nxt - time.monotonic()
         if delay > 0:
             time.sleep(delay)
         else:
             nxt = time.monotonic()
+    print(f"rounds {i}, failed publishes {failed[0]}", flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
