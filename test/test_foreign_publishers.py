@@ -81,7 +81,11 @@ class Flood:
 
     def __exit__(self, *exc: object) -> None:
         self.p.terminate()
-        self.p.wait(timeout=20)
+        try:
+            self.p.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # stuck in a publish on a loaded machine: it must not outlive the test
+            self.p.kill()
+            self.p.wait(timeout=10)
         self.out.close()
 
 
