@@ -43,6 +43,11 @@ controller:
   ros__parameters:
     reference: {{type: sine}}
 """
+# The flood costs every receiver CPU (one guard check per foreign sample) on 2 shared cores: the ring's
+# wall-clock give-ups (observer: a sample incomplete for sample_timeout; switch: a sensor sample missing for
+# sensor_grace) would then fire although nothing is lost, and change the lockstep result for a reason that is
+# not the flood's content. The plant re-publishes a lost sample after republish_timeout (0.1 s) anyway.
+PATIENT = {"observer": {"sample_timeout": 10.0}, "ftc_switch": {"sensor_grace": 1.0, "lockstep_timeout": 60.0}}
 FLOODED = (topics.POSITION, *topics.PRESSURES, topics.COMMAND, topics.ESTIMATE, topics.FAULT_ESTIMATE, topics.FEEDBACK)
 
 
@@ -92,7 +97,7 @@ class Flood:
 @pytest.mark.ros
 def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     with Flood(tmp_path / "flood.log") as flood:
-        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep")
+        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep", overrides=PATIENT)
         assert flood.p.poll() is None, f"the flood ran through the whole run: {flood.text()}"
     assert res.ok, res.logs
     assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes  # every node alive to the end

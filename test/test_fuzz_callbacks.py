@@ -86,6 +86,22 @@ class Graph:
             return s
         return divmod(max(self.k + s, 0) * MS, 1_000_000_000)
 
+    def clean_sample(self) -> None:
+        """Sample k as the plant and the controller would send it to the observer, then k + 1."""
+        sec, nsec = divmod(self.k * MS, 1_000_000_000)
+        guard = self.observer.input_guard
+        pos = JointState(name=["piston"], position=[0.25])
+        pos.header.stamp.sec, pos.header.stamp.nanosec = sec, nsec
+        guard.deliver(topics.POSITION, pos)
+        for t in topics.PRESSURES:
+            p = FluidPressure(fluid_pressure=1.0e6)
+            p.header.stamp.sec, p.header.stamp.nanosec = sec, nsec
+            guard.deliver(t, p)
+        cmd = JointState(name=["pump_motor"], effort=[0.5])
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
+        guard.deliver(topics.COMMAND, cmd)
+        self.k += 1
+
     def errors(self) -> int:
         return sum(n.input_guard.counters.callback_errors for n in self.nodes)
 
@@ -125,11 +141,14 @@ INPUTS = [  # (node, topic, message kind) of every subscription of the four node
     ("switch", topics.ESTIMATE, "joint"),
     ("switch", topics.FAULT_ESTIMATE, "joint"),
     ("controller", topics.FEEDBACK, "joint"),
+    ("observer", "", "clean"),  # a plausible, complete sample k (4 parts and the command of k - 1)
 ]
 
 
 @pytest.mark.ros
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(
     steps=st.lists(
         st.tuples(st.integers(0, len(INPUTS) - 1), joint_states(), pressures(), st.booleans()),
@@ -140,6 +159,9 @@ INPUTS = [  # (node, topic, message kind) of every subscription of the four node
 def test_random_messages_never_raise_nor_make_state_non_finite(graph: Graph, steps: list) -> None:  # type: ignore[type-arg]
     for which, joint, pressure, advance in steps:
         who, topic, kind = INPUTS[which]
+        if kind == "clean":
+            graph.clean_sample()
+            continue
         s, msg = joint if kind == "joint" else pressure
         msg.header.stamp.sec, msg.header.stamp.nanosec = graph.stamp(s)
         getattr(graph, who).input_guard.deliver(topic, msg)

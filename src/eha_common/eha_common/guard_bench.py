@@ -1,8 +1,9 @@
 """Cost of the input guard per message, one JSON line: `python -m eha_common.guard_bench [N]`.
 
-Times, in one process and one run (ratios and differences, no absolute claims), a no-op callback called
-directly, through the guard's wrapper (pinned writer tag, stamp gate, boundary), a foreign message dropped
-by the guard, and the writer tag set by a TaggedPublisher. Figures are microseconds per message.
+Times, in one process and one run (ratios and differences, no absolute claims), per serialized JointState:
+an unguarded subscription's work (deserialize + no-op callback), the guard's raw path for a sample of the
+pinned writer (tag and stamp read from the bytes, stamp gate, deserialize, boundary), a foreign sample
+dropped by it, and the writer tag set by a TaggedPublisher. Figures are microseconds per message (best of 5).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import sys
 import time
 from typing import Any
 
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from eha_common import topics
@@ -45,43 +47,35 @@ def main(argv: list[str] | None = None) -> int:
         def noop(_msg: Any) -> None:
             calls[0] += 1
 
-        wrapped = guard.wrap(topics.POSITION, noop)
+        on_raw = guard.wrap_raw(JointState, topics.POSITION, noop)
         msg = JointState(name=["piston"], position=[0.1])
         msg.header.stamp.sec = 1
-        pub.tag(msg)
-        wrapped(msg)  # pins the tag
-        tag = msg.header.frame_id
+        own = serialize_message(pub.tag(msg))
+        on_raw(own)  # pins the writer's tag
+        forged_msg = JointState(name=["piston"], position=[0.1])
+        forged_msg.header.stamp.sec = 1
+        forged_msg.header.frame_id = "#" + "ab" * 16
+        forged = serialize_message(forged_msg)
 
-        def tagged(m: Any) -> None:
-            m.header.frame_id = pub.suffix  # what arrives: the writer's tag
-            wrapped(m)
+        def plain(data: bytes) -> None:  # what an unguarded subscription does: convert, call
+            noop(deserialize_message(data, JointState))
 
-        def reset(m: Any) -> None:
-            m.header.frame_id = pub.suffix
-
-        foreign = JointState(name=["piston"], position=[0.1])
-        foreign.header.stamp.sec = 1
-
-        def forged(m: Any) -> None:
-            m.header.frame_id = "#" + "ab" * 16
-            wrapped(m)
-
-        direct = _per_call_us(noop, msg, n)
-        base = _per_call_us(reset, msg, n)  # the frame_id assignment alone, subtracted below
-        guarded = _per_call_us(tagged, msg, n) - base
-        dropped = _per_call_us(forged, foreign, n) - base
+        direct = _per_call_us(plain, own, n)
+        guarded = _per_call_us(on_raw, own, n)
+        dropped = _per_call_us(on_raw, forged, n)
         tagging = _per_call_us(pub.tag, msg, n)
+        assert guard.counters.foreign.get(topics.POSITION, 0) >= n, "the forged samples were dropped"
         node.destroy_node()
     print(
         json.dumps(
             {
                 "messages": n,
-                "direct_callback_us": round(direct, 3),
-                "guarded_callback_us": round(guarded, 3),
+                "plain_subscription_us": round(direct, 3),
+                "guarded_subscription_us": round(guarded, 3),
                 "guard_overhead_us": round(guarded - direct, 3),
+                "guard_overhead_ratio": round(guarded / direct, 3),
                 "foreign_drop_us": round(dropped, 3),
                 "publish_tag_us": round(tagging, 3),
-                "tag": tag[-33:],
             }
         )
     )

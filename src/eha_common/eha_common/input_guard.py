@@ -34,7 +34,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -42,6 +42,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 
 from eha_common import topics
 from eha_common.sources import TOLERANCE_KEY, expected_sources, qualified
@@ -175,7 +176,15 @@ class InputGuard:
         validate: Validator | None = None,
         stamped: bool = True,
     ) -> Any:
-        """create_subscription with the guard in front of `callback` (module docstring)."""
+        """create_subscription with the guard in front of `callback` (module docstring).
+
+        A pinned topic with a header is subscribed raw: the writer tag and the stamp are read from the CDR bytes
+        and only an admitted sample is deserialized, so a foreign sample costs a few byte comparisons, not a
+        message conversion (a flood then cannot starve the node's executor as easily).
+        """
+        if stamped and topic in self._pins:
+            on_raw = self.wrap_raw(msg_type, topic, callback, validate)
+            return self.node.create_subscription(msg_type, topic, on_raw, qos, raw=True)
         return self.node.create_subscription(msg_type, topic, self.wrap(topic, callback, validate, stamped), qos)
 
     def trust(self, node_name: str) -> None:
@@ -221,6 +230,51 @@ class InputGuard:
 
         self._trusted.setdefault(topic, []).append(lambda msg: deliver(msg, None))
         return on_message
+
+    def wrap_raw(
+        self, msg_type: Any, topic: str, callback: Callable[[Any], None], validate: Validator | None = None
+    ) -> Callable[[bytes], None]:
+        """The guard for a raw subscription of a pinned, header-first topic (see `subscribe`)."""
+        pin = self._pins[topic]
+        gate = self.gate
+        lockstep = self._lockstep
+        inner = self.wrap(topic, callback, validate, stamped=True)  # registers the trusted path for tests
+        del inner
+
+        def on_raw(data: bytes) -> None:
+            try:
+                if len(data) < 16:
+                    self._malformed(topic, f"{len(data)} bytes, shorter than a header")
+                    return
+                order: Literal["little", "big"] = "little" if data[1:2] == b"\x01" else "big"
+                n = int.from_bytes(data[12:16], order)
+                frame = data[16 : 16 + max(n - 1, 0)]
+                tag = frame[-TAG_LEN:].decode("ascii", "replace") if frame[-TAG_LEN - 1 : -TAG_LEN] == b"#" else None
+                if not self._admit_tag(pin, tag):
+                    return
+                sec = int.from_bytes(data[4:8], order, signed=True)
+                nsec = int.from_bytes(data[8:12], order)
+                ns = sec * NS_PER_S + nsec if sec >= 0 and nsec < NS_PER_S else None
+                if gate.check(topic, ns, 0 if lockstep else time.monotonic_ns()) is not Verdict.OK:
+                    return
+                msg = deserialize_message(data, msg_type)
+                if tag is not None:
+                    head = msg.header
+                    head.frame_id = split_tag(head.frame_id)[0]
+                if validate is not None:
+                    why = validate(msg)
+                    if why is not None:
+                        self._malformed(topic, why)
+                        return
+                callback(msg)
+                if self._burst:
+                    self._end_burst()
+            except (ExternalShutdownException, MemoryError):
+                raise
+            except Exception:  # the node's boundary: counted, logged, the node carries on
+                self._exception(topic)
+
+        return on_raw
 
     def deliver(self, topic: str, msg: Any) -> None:
         """Tests (the fuzz test): hand `msg` to every callback on `topic` as if it came from the pinned source
