@@ -140,24 +140,18 @@ class BagPlayer:
         return out
 
     def live_publishers(self, wait_s: float) -> dict[str, list[str]]:
-        """Other publishers on the topics this player would publish on: topic -> node names. Polls the graph for
-        up to `wait_s` (discovery of a live graph takes a moment) and returns as soon as one is seen."""
+        """Other publishers on the topics this player would publish on: topic -> node names, gathered from the
+        graph over `wait_s` (discovery of a live graph takes a moment; nodes not yet named are left out)."""
         me = (self.node.get_name(), self.node.get_namespace())
         deadline = time.monotonic() + wait_s
+        live: dict[str, set[str]] = {}
         while True:
-            live: dict[str, list[str]] = {}
             for topic in self.published_topics:
-                names = sorted(
-                    {
-                        (i.node_namespace.rstrip("/") + "/" + i.node_name)
-                        for i in self.node.get_publishers_info_by_topic(topic)
-                        if (i.node_name, i.node_namespace) != me
-                    }
-                )
-                if names:
-                    live[topic] = names
-            if live or time.monotonic() >= deadline:
-                return live
+                for i in self.node.get_publishers_info_by_topic(topic):
+                    if (i.node_name, i.node_namespace) != me and i.node_name != "_NODE_NAME_UNKNOWN_":
+                        live.setdefault(topic, set()).add(i.node_namespace.rstrip("/") + "/" + i.node_name)
+            if time.monotonic() >= deadline:
+                return {t: sorted(n) for t, n in sorted(live.items())}
             time.sleep(0.05)
 
     def publisher_qos(self, topic: str) -> QoSProfile:
