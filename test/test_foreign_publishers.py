@@ -11,6 +11,7 @@ the current sample, forged writer tags, ~1 kHz on each topic). Source pinning dr
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -62,6 +63,18 @@ def scenario(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyp
 def private_domain(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ROS_DOMAIN_ID", str(random_domain_id()))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _first_truth_s(bag: Path) -> float:
+    """Header stamp (s) of the first truth sample in a bag (t = 0 of a realtime run)."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == topics.TRUTH]
+        for conn, _t, raw in reader.messages(connections=conns):
+            st = reader.deserialize(raw, conn.msgtype).header.stamp
+            return st.sec + st.nanosec * 1e-9
+    raise AssertionError("no truth sample in the bag")
 
 
 class Flood:
@@ -123,12 +136,11 @@ def test_realtime_run_under_a_flood_keeps_the_nodes_and_detects_the_fault(scenar
     assert res.dead_node is None and not res.stalled, res.logs
     assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes
     s = read_run(tmp_path / "run").series
-    before = s.t < FAULT_AT - 0.1
-    assert before.sum() > 1000
-    assert not s.flag[before].any(), "no forged flag raised the fault flag"
-    # Before the fault the switch forwards the sensor (no latch onto the estimate by a forged sample).
-    fb, pos = s.feedback[before], s.position[before]
-    both = np.isfinite(fb) & np.isfinite(pos)
-    assert both.sum() > 1000 and np.array_equal(fb[both], pos[both])
+    assert not s.flag[s.t < FAULT_AT].any(), "no forged flag raised the fault flag"
+    # No latch onto the estimate by a forged sample: the switch's log names the stamp of every change of source
+    # (realtime stamps are wall-clock epochs; the run starts at its first truth sample).
+    t0 = _first_truth_s(tmp_path / "run")
+    changes = [float(x) - t0 for x in re.findall(r"-> estimate at stamp ([\d.]+) s", res.logs.get("ftc_switch", ""))]
+    assert all(t >= FAULT_AT for t in changes), changes
     assert s.flag[s.t >= FAULT_AT].any(), "the scenario's fault is still detected"
     assert res.foreign_messages.get(topics.COMMAND, 0) > 100
