@@ -85,7 +85,7 @@ def test_isolation_outputs_equal_the_core_and_are_latched(rig: IsoRig, run: Clos
     # /diagnostics: the isolation status (second entry) is ERROR and names the sensor, residual and threshold.
     seen = len(rig.diagnostics)
     assert testing.spin_until(rig.exe, lambda: len(rig.diagnostics) >= seen + 2, 5.0)
-    st = rig.diagnostics[-1].status[1]
+    st = rig.diagnostics[-1].status[2]
     values = {kv.key: kv.value for kv in st.values}
     assert st.level == DiagnosticStatus.ERROR and "p_head" in st.message and "mean shift" in st.message
     assert values["isolated_sensors"] == "p_head" and values["p_head.isolated"] == "true"

@@ -88,15 +88,21 @@ class IntraProcessBus:
         for node in nodes:
             for sub in list(node.subscriptions):
                 topic = sub.topic_name
-                if any(p.msg_type is sub.msg_type for _, p in pubs.get(topic, [])) and not sub.raw:
+                local_ok = not sub.raw or getattr(sub, "local_callback", None) is not None  # guarded raw: see below
+                if any(p.msg_type is sub.msg_type for _, p in pubs.get(topic, [])) and local_ok:
                     local.setdefault((topic, sub.msg_type), []).append((node, sub))
                 elif topic not in ("/parameter_events",):
                     summary.kept_on_dds.append(f"{node.get_name()}:{topic}")
         for node in nodes:
             for pub in list(node.publishers):
                 subs = local.get((pub.topic_name, pub.msg_type), [])
+                # A raw subscription of the input guard (eha_common.input_guard) offers a message-object callback
+                # for trusted in-process publishers (`local_callback`): the bus calls that one.
                 callbacks = [
-                    (s.callback, s._callback_type == Subscription.CallbackType.WithMessageInfo) for _n, s in subs
+                    (s.local_callback, False)
+                    if s.raw
+                    else (s.callback, s._callback_type == Subscription.CallbackType.WithMessageInfo)
+                    for _n, s in subs
                 ]
                 if not callbacks and not self.taps_wanted(pub.topic_name):
                     continue

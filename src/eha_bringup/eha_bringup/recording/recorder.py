@@ -48,6 +48,8 @@ from eha_bringup.bag.message_types import message_class
 from eha_bringup.bag.qos import matching_qos, to_rosbags_qos
 from eha_bringup.bag.writer_process import WriterProcess
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
+from eha_common.input_guard import InputGuard
+from eha_common.sources import RING_SOURCES
 
 EHA_PREFIX = "/eha/"
 ALWAYS_RECORDED = ("/clock", "/diagnostics")
@@ -141,6 +143,9 @@ class BagRecorder:
         encodes each published message to CDR (`LOCAL_ENCODERS`) and writes it; discovery leaves them alone
     writer_process : run the bag Writer in a child process (bag/writer_process.py): the file work leaves
         this process's CPU time (the control loop's, in the composed layout)
+    sources : `sources.*` values (eha_common.sources) when the recorder belongs to a known graph (`eha run`):
+        samples of other publishers on ring topics are then not recorded, only counted (`foreign`);
+        None (`eha record`): everything on the selected topics is recorded
     """
 
     def __init__(
@@ -157,6 +162,7 @@ class BagRecorder:
         custom_data: Mapping[str, str] | None = None,
         local_topics: Mapping[str, tuple[str, QoSProfile]] | None = None,
         writer_process: bool = False,
+        sources: Mapping[str, Any] | None = None,
     ) -> None:
         self.path = Path(output)
         if self.path.exists():
@@ -202,6 +208,10 @@ class BagRecorder:
         for topic, (msgtype, offered) in (local_topics or {}).items():
             if self._selected(topic):
                 self._add_local(topic, msgtype, offered)
+        self._guard: InputGuard | None = None
+        if sources is not None:  # source pinning of the ring topics (eha_common.input_guard)
+            values = {"stamps.tolerance": 1.0, **sources}
+            self._guard = InputGuard(self.node, values, RING_SOURCES, dt=1e-3, lockstep=True)
         self._timers = [
             self.node.create_timer(discovery_period, self.discover),
             self.node.create_timer(flush_period, self.flush),
@@ -209,6 +219,11 @@ class BagRecorder:
         self.discover()
 
     # ---- state ------------------------------------------------------------------------------
+    @property
+    def foreign(self) -> dict[str, int]:
+        """Samples of foreign publishers not recorded, by topic (pinned recorders only)."""
+        return dict(self._guard.counters.foreign) if self._guard is not None else {}
+
     @property
     def received(self) -> int:
         return sum(r.count for r in self._recordings.values())
@@ -326,8 +341,13 @@ class BagRecorder:
         conn = rec.connection
         lock = self._lock
         sim = self._use_sim_time
+        # Only header-first types carry the writer tag (std_msgs Bool / String cannot be attributed: recorded).
+        tagged = rec.msgtype in ("sensor_msgs/msg/JointState", "sensor_msgs/msg/FluidPressure")
+        admit = self._guard.raw_filter(rec.topic) if self._guard is not None and tagged else None
 
         def on_message(data: bytes) -> None:
+            if admit is not None and not admit(data):
+                return  # a foreign publisher's sample: counted by the guard, not recorded
             stamp = clock.now().nanoseconds if sim else time.time_ns()
             with lock:
                 if self._closed:
