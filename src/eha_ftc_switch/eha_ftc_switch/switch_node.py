@@ -156,7 +156,9 @@ class FtcSwitchNode(Node):
     def _on_sensor(self, msg: JointState) -> None:
         self.inputs.seen("sensor", time.monotonic())
         pos = _joint_value(msg.position, msg.name, topics.PISTON)
-        self._handle(self.matcher.add_sensor(stamp_ns(msg.header.stamp), pos, time.monotonic(), untagged(msg.header.frame_id)))
+        self._handle(
+            self.matcher.add_sensor(stamp_ns(msg.header.stamp), pos, time.monotonic(), untagged(msg.header.frame_id))
+        )
 
     def _on_estimate(self, msg: JointState) -> None:
         self.inputs.seen("estimate", time.monotonic())
