@@ -38,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from eha_bringup.scenario.metrics import RunSeries, compute_metrics, rising_edges
 from eha_bringup.scenario.definition import Scenario, load_scenario, scenarios_dir
+from eha_bringup.scenario.metrics import RunSeries, compute_metrics, rising_edges
 
 CATALOGUE = "catalogue/sensor_faults"  # under config/scenarios
 KAPPA = 0.03  # m, detector threshold (config/observer.yaml, seed Section 5.1.3)
@@ -119,7 +119,9 @@ def _describe(values: Mapping[str, Any]) -> str:
     if len(names) == 1:
         return parts[0]
     starts = [float(values[f"faults.{n}.start"]) for n in names]
-    return ", then ".join(f"{p} at +{st - min(starts):g} s" if st > min(starts) else p for p, st in zip(parts, starts))
+    return ", then ".join(
+        f"{p} at +{st - min(starts):g} s" if st > min(starts) else p for p, st in zip(parts, starts, strict=True)
+    )
 
 
 def shifted_overrides(scenario: Scenario, variant: str, onset: float | None) -> dict[str, dict[str, Any]]:

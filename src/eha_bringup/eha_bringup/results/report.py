@@ -19,9 +19,10 @@ import yaml
 
 from eha_bringup.bag import cdr
 from eha_bringup.bag.reader import BagDataError, open_bag
-from eha_bringup.scenario.metrics import RunMetrics, RunSeries, compute_metrics, fault_windows_from_params
 from eha_bringup.results.plots import LabelledRun, plot_comparison, plot_kappa_sweep
+from eha_bringup.scenario.metrics import RunMetrics, RunSeries, compute_metrics, fault_windows_from_params
 from eha_common import topics
+
 _TRUTH_X = topics.TRUTH_NAMES.index("piston_position")
 _TRUTH_FAULT = topics.TRUTH_NAMES.index("sensor_fault")
 

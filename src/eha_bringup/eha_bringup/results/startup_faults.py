@@ -45,9 +45,8 @@ class StartupFault:
 
 def run_loop(duration: float, fault: dict[str, object] | None):  # type: ignore[no-untyped-def]
     """The in-process loop of `additive_sine` FTC on with `fault` (faults.f.* keys) or none (LoopLog)."""
-    from eha_bringup.graph.run import graph_params
     from eha_bringup.scenario.closed_loop import ClosedLoop
-    from eha_bringup.scenario.definition import load_scenario
+    from eha_bringup.scenario.definition import graph_params, load_scenario
 
     params = graph_params(load_scenario("additive_sine"), "ftc_on", "lockstep", duration, None)
     plant = params["plant_sim"]
