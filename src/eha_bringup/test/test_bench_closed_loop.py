@@ -22,6 +22,7 @@ def test_bench_closed_loop_prints_one_json_line(capsys: pytest.CaptureFixture[st
     # Bit-identical streams (the issue allows 1e-12 m).
     assert r["max_difference_m"] == 0.0 and r["max_command_difference_v"] == 0.0
     assert r["flag_mismatches"] == 0 and r["source_mismatches"] == 0 and r["meets_difference_target"] is True
+    assert r["isolation_mismatches"] == 0 and r["max_isolation_statistic_difference"] == 0.0
     assert r["target_realtime_factor"] == 25.0 and r["moonshot_realtime_factor"] == 100.0
 
 

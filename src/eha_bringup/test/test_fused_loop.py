@@ -1,13 +1,15 @@
 """The fused closed loop (eha_bringup.scenario.fused) against the step-by-step runner (closed_loop), stream by
 stream: truth, measurements, validity, injected fault, estimate (incl. d^s), flag, feedback, source,
-reference and command. The issue allows 1e-12 m; the twins do the same float64 operations in the same order,
-so the streams are asserted bit-identical (max |difference| = 0, NaN where the reference has NaN).
+reference, command, and the sensor isolation (isolated sensors, isolation statistics). The issue allows
+1e-12 m; the twins do the same float64 operations in the same order, so the streams are asserted bit-identical (max |difference| = 0, NaN where the reference has NaN).
 
 The cases cover the seed's scenarios (sine + additive, saw + gain 0, multistep + gain 0.7), no fault, PID,
 FTC off, every fault kind of the injector (the fault catalogue, onsets moved after the calibration), several
 faults at once on every channel (two noise bursts interleave their draws), the detector's persistence /
 latch / hysteresis, the switch's return policy, observer resets (a tiny covariance bound) and the
-controller's stale-feedback stop (a long position dropout).
+controller's stale-feedback stop (a long position dropout), the observer's start-up (position prior with the
+gated calibration, or from the first reading) and the pressure-sensor isolation with the main observer's
+reconfiguration (every pressure fault kind of the catalogue, isolation disabled, two pressure faults).
 """
 
 from __future__ import annotations
@@ -27,7 +29,20 @@ from eha_bringup.scenario.fused import (
     sample_times,
 )
 
-STREAMS = ("t", "truth", "measured", "valid", "injected_fault", "estimate", "flag", "feedback", "reference", "command")
+STREAMS = (
+    "t",
+    "truth",
+    "measured",
+    "valid",
+    "injected_fault",
+    "estimate",
+    "flag",
+    "feedback",
+    "reference",
+    "command",
+    "isolated",
+    "isolation_statistic",
+)
 
 
 def max_difference(a: LoopLog, b: LoopLog) -> dict[str, float]:
@@ -50,6 +65,7 @@ def assert_same(fused: LoopLog, step: LoopLog) -> None:
     diff = max_difference(fused, step)
     assert all(v == 0.0 for v in diff.values()), diff
     assert fused.source == step.source
+    assert fused.fault_windows == step.fault_windows
     for name in STREAMS:  # bit-identical, also the signs of zeros
         x = np.asarray(getattr(fused, name), dtype=np.float64)
         y = np.asarray(getattr(step, name), dtype=np.float64)
@@ -73,6 +89,7 @@ def both(name: str, variant: str, duration: float, overrides: dict[str, dict[str
         ("gain_07_multistep", "ftc_on", 14.0, None),  # gain 0.7 from 12 s
         ("catalogue/sensor_faults", "none", 6.0, None),  # no fault
         ("additive_sine", "ftc_on", 16.0, {"controller": {"controller_type": "pid"}}),
+        ("gain_07_multistep", "ftc_off_seed_zero", 14.0, None),  # gain about the sensor zero 0.25 m
         (
             "gain_07_multistep",
             "ftc_on",
@@ -83,7 +100,16 @@ def both(name: str, variant: str, duration: float, overrides: dict[str, dict[str
             },
         ),
     ],
-    ids=["sine_additive", "sine_additive_ftc_off", "saw_gain0", "multistep_gain07", "no_fault", "pid_sine", "pid_hold"],
+    ids=[
+        "sine_additive",
+        "sine_additive_ftc_off",
+        "saw_gain0",
+        "multistep_gain07",
+        "no_fault",
+        "pid_sine",
+        "seed_zero_ftc_off",
+        "pid_hold",
+    ],
 )
 def test_seed_scenarios_are_bit_identical(
     scenario: str, variant: str, duration: float, overrides: dict[str, dict[str, Any]] | None
@@ -107,6 +133,54 @@ def test_every_fault_kind_is_bit_identical(variant: str) -> None:
     if "faults.f.end" in section:
         ov["faults.f.end"] = float(section["faults.f.end"]) + shift
     both("catalogue/sensor_faults", variant, 4.0, {"plant_sim": ov})
+
+
+PRESSURE_ONSET = 2.5  # s
+
+
+@pytest.mark.parametrize(
+    "variant",
+    [f"{s}_{k}" for s in ("p1", "p_head", "p_rod") for k in ("gain_0.5", "step", "stuck", "drift", "dropout")],
+)
+def test_pressure_faults_and_isolation_are_bit_identical(variant: str) -> None:
+    """Each pressure fault of the catalogue, moved to 2.5 s: the bank isolates the sensor within 3 s and the main
+    observer is reconfigured (its state replaced by the blind member's) bit for bit as in the stepwise runner."""
+    sc = load_scenario("catalogue/sensor_faults")
+    section = sc.variants[variant]["plant_sim"]
+    shift = PRESSURE_ONSET - float(section["faults.f.start"])
+    ov: dict[str, Any] = {"faults.f.start": PRESSURE_ONSET}
+    if "faults.f.end" in section:
+        ov["faults.f.end"] = float(section["faults.f.end"]) + shift
+    log = both("catalogue/sensor_faults", variant, 5.5, {"plant_sim": ov})
+    row = next(r for name, r in (("p_head", 2), ("p_rod", 3), ("p1", 1)) if variant.startswith(name))
+    assert log.isolated is not None
+    assert not log.isolated[log.t < PRESSURE_ONSET, row].any()
+    assert log.isolated[-1, row]  # isolated (and latched) by the end: the reconfiguration path ran
+
+
+def test_two_pressure_faults_and_a_position_fault() -> None:
+    plant = _faults(
+        ph=dict(kind="gain", sensor="p_head", start=2.2, value=0.5),
+        pr=dict(kind="step", sensor="p_rod", start=3.5, value=5e5),
+        pos=dict(kind="step", sensor="position", start=4.0, value=0.1),
+    )
+    log = both("catalogue/sensor_faults", "none", 5.5, {"plant_sim": plant})
+    assert log.isolated is not None and log.isolated[-1, 2]
+
+
+@pytest.mark.parametrize(
+    "observer",
+    [
+        {"isolation.enabled": False},
+        {"initial.position_source": "sensor"},
+        {"initial.position": 0.3, "calibration_gate": 2.0},  # a wrong prior: the gate decides when to calibrate
+        {"calibration_time": 0.0},
+    ],
+    ids=["isolation_off", "start_from_sensor", "wrong_prior", "no_calibration"],
+)
+def test_observer_start_up_and_isolation_settings_are_bit_identical(observer: dict[str, Any]) -> None:
+    plant = _faults(ph=dict(kind="step", sensor="p_head", start=2.5, value=5e5))
+    both("catalogue/sensor_faults", "none", 5.0, {"plant_sim": plant, "observer": observer})
 
 
 def _faults(**faults: dict[str, Any]) -> dict[str, Any]:
@@ -142,9 +216,10 @@ def test_latched_detector_and_ftc_off() -> None:
 
 def test_observer_resets_are_bit_identical() -> None:
     # A covariance bound below the initial covariance's: every step fails, the filter resets and
-    # re-initialises from the same sample (SupervisedObserver), so the estimate is the position reading.
+    # re-initialises from the same sample's reading (SupervisedObserver: mid-run, from the sensor), so from
+    # sample 1 on the estimate is the position reading (sample 0 starts from the start-up prior, no check).
     log = both("additive_sine", "ftc_on", 1.0, {"observer": {"health.max_covariance_trace": 1e-6}})
-    assert np.array_equal(log.estimate[:, 1], log.measured[:, 0])
+    assert np.array_equal(log.estimate[1:, 1], log.measured[1:, 0])
 
 
 def test_stale_feedback_stops_the_controller() -> None:

@@ -11,6 +11,8 @@ and compares every stream of the two logs:
     max_difference_m                max |fused - stepwise| over the position streams (truth, measured,
                                     estimate, d^s, feedback, reference), m; must be <= 1e-12
     max_command_difference_v        the same on the command, V; flag / source mismatches counted
+    isolation_mismatches            entries of the isolated-sensor matrix (n, 4) that differ; with
+    max_isolation_statistic_difference  the isolation statistics' max |difference|
     *_cpu_realtime_factor           the same factors from process CPU time (a busy machine stretches wall
                                     time, not CPU time)
 """
@@ -72,7 +74,18 @@ def compare(fused: Any, step: Any) -> dict[str, Any]:
         "flag_mismatches": int(np.count_nonzero(fused.flag != step.flag)),
         "source_mismatches": sum(a != b for a, b in zip(fused.source, step.source, strict=True)),
         "valid_mismatches": int(np.count_nonzero(fused.valid != step.valid)),
+        "isolation_mismatches": _isolation_mismatches(fused, step),
+        "max_isolation_statistic_difference": _max_abs(fused.isolation_statistic, step.isolation_statistic),
     }
+
+
+def _isolation_mismatches(fused: Any, step: Any) -> int:
+    """Entries of the (n, 4) isolated-sensor matrices that differ (all of them when one log has none)."""
+    import numpy as np
+
+    if fused.isolated is None or step.isolated is None:
+        return 0 if fused.isolated is None and step.isolated is None else int(step.t.shape[0] * 4)
+    return int(np.count_nonzero(fused.isolated != step.isolated))
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -126,5 +139,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "meets_moonshot": rtf >= MOONSHOT_REALTIME_FACTOR,
         "meets_difference_target": diff["max_difference_m"] <= MAX_DIFFERENCE_M
         and diff["flag_mismatches"] == 0
-        and diff["source_mismatches"] == 0,
+        and diff["source_mismatches"] == 0
+        and diff["isolation_mismatches"] == 0,
     }

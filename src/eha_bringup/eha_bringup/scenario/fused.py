@@ -11,9 +11,10 @@ How the numbers stay those of the stepwise runner:
 
 - the cores are built by `closed_loop.ClosedLoop` itself (the same validation and construction), and the
   packer reads its constants from those objects, so no parameter is interpreted twice;
-- the plant and the observer run the kernels the nodes run (`zoh_step_kernel`, `kernels.step`); the
-  Python cores (fault composition, supervisor, detector, switch, controller, command guard) have numba
-  twins in fused_kernels, proven equal to them by test_fused_loop.py;
+- the plant, the observer and the isolation bank run the kernels the nodes run (`zoh_step_kernel`,
+  `kernels.step` / `update`, `bank.bank_step` / `cusum_update` / `decide`); the Python cores (fault
+  composition, observer start-up, supervisor, detector, sensor isolator with the reconfiguration, switch,
+  controller, command guard) have numba twins in fused_kernels, proven equal to them by test_fused_loop.py;
 - what depends on the sample time only is computed before the loop by the Python objects themselves or by
   the same float operations: r(t_k) by the reference generator, t_k = k dt_ns / 1e9 as
   PlantSimulator.time_of, the fault terms (gain product, additive sum in configuration order, replacement,
@@ -71,6 +72,7 @@ _PLANT_PARAMS = frozenset(
         "sensors.p_head_std",
         "sensors.p_rod_std",
         "sensors.position_std",
+        "sensors.position_zero",
         "start_mode",
         "stop_time",
         "watchdog.command_timeout",
@@ -80,6 +82,7 @@ _PLANT_PARAMS = frozenset(
 )
 _OBSERVER_PARAMS = frozenset(
     {
+        "calibration_gate",
         "calibration_time",
         "clock_mode",
         "detector.kappa",
@@ -92,8 +95,19 @@ _OBSERVER_PARAMS = frozenset(
         "fault.time_constant",
         "health.input_timeout",
         "health.max_covariance_trace",
+        "initial.position",
+        "initial.position_source",
+        "initial.position_std",
         "initial.velocity_std",
         "integrator.substeps",
+        "isolation.consistency_ratio",
+        "isolation.dropout_samples",
+        "isolation.enabled",
+        "isolation.mean_shift",
+        "isolation.mean_threshold",
+        "isolation.residual_clip",
+        "isolation.variance_ratio",
+        "isolation.variance_threshold",
         "noise.p1_std",
         "noise.p_head_std",
         "noise.p_rod_std",
@@ -210,6 +224,7 @@ def _check_cores(loop: ClosedLoop) -> None:
     from eha_ftc_switch.switch import FlagSwitch
     from eha_observer.detector import FaultDetector
     from eha_observer.ekbuio import Ekbuio
+    from eha_observer.isolation import MEMBER_ROWS, IsolatingObserver, SensorIsolator
     from eha_observer.supervisor import SupervisedObserver
     from eha_plant_sim.simulator import PlantSimulator
 
@@ -218,6 +233,8 @@ def _check_cores(loop: ClosedLoop) -> None:
         ("observer", loop.observer, (Ekbuio,)),
         ("detector", loop.detector, (FaultDetector,)),
         ("supervisor", loop.supervised, (SupervisedObserver,)),
+        ("isolating observer", loop.fdi, (IsolatingObserver,)),
+        ("sensor isolator", loop.fdi.isolator, (SensorIsolator,)),
         ("switch", loop.switch, (FlagSwitch,)),
         ("controller", loop.controller, (PositionController,)),
         ("controller core", loop.controller.core, (Belbic, Pid)),
@@ -229,6 +246,10 @@ def _check_cores(loop: ClosedLoop) -> None:
                 f"the fused closed loop has no twin of the {what} class {type(obj).__qualname__}; "
                 "run the step-by-step runner or extend eha_bringup.scenario.fused"
             )
+    if MEMBER_ROWS != (1, 2, 3):
+        raise UnsupportedByFusedError(f"the fused isolator twin has members blind to rows 1, 2, 3, not {MEMBER_ROWS}")
+    if loop.fdi.supervised is not loop.supervised or loop.supervised.observer is not loop.observer:
+        raise UnsupportedByFusedError("the fused loop reproduces one observer wrapped by its supervisor and isolator")
     for spec in loop.plant.faults:
         if spec.kind not in SUPPORTED_FAULT_KINDS:
             raise UnsupportedByFusedError(
@@ -391,6 +412,30 @@ class FusedLoop:
         obs_f[fk.OF_MAX_TRACE] = obs._max_trace
         obs_f[fk.OF_VAR_V0] = cfg.initial_velocity_std**2
         obs_f[fk.OF_VAR_FILL] = (50e5) ** 2
+        obs_f[fk.OF_HAS_PRIOR] = float(cfg.initial_position is not None)
+        obs_f[fk.OF_INIT_POS] = cfg.initial_position if cfg.initial_position is not None else math.nan
+        obs_f[fk.OF_INIT_POS_VAR] = cfg.initial_position_std**2
+        obs_f[fk.OF_CAL_GATE] = obs._cal_gate
+        obs_f[fk.OF_CAL_JUMP] = obs._cal_jump
+        obs_f[fk.OF_CAL_DRIFT] = obs._cal_drift
+        if obs.initialized or obs._from_sensor:
+            raise UnsupportedByFusedError("the fused loop starts the observer from reset (fresh Ekbuio) only")
+        iso = loop.fdi.isolator
+        icfg = iso.config
+        if iso.any_ignored or iso._synced:
+            raise UnsupportedByFusedError("the fused loop starts the sensor isolator from a fresh SensorIsolator only")
+        lam = icfg.variance_ratio
+        iso_f = np.zeros(fk.IF_N)
+        iso_f[fk.IF_ENABLED] = float(bool(icfg.enabled))
+        iso_f[fk.IF_MEAN_SHIFT] = icfg.mean_shift
+        iso_f[fk.IF_MEAN_THRESHOLD] = icfg.mean_threshold
+        iso_f[fk.IF_CLIP] = icfg.residual_clip
+        iso_f[fk.IF_CONSISTENCY] = icfg.consistency_ratio
+        iso_f[fk.IF_LOG_LAMBDA] = math.log(lam)
+        iso_f[fk.IF_INV_LAMBDA] = 1.0 / lam
+        iso_f[fk.IF_VAR_THRESHOLD] = icfg.variance_threshold
+        iso_f[fk.IF_DROPOUT] = float(icfg.dropout_samples)
+        iso_f[fk.IF_KAPPA] = loop.detector.config.kappa
         obs_i = np.zeros(fk.OI_N, dtype=np.int64)
         obs_i[fk.OI_SUBSTEPS] = cfg.substeps
         obs_i[fk.OI_FAULT_ROW] = obs.decoupling.fault_row
@@ -421,6 +466,8 @@ class FusedLoop:
         feedback = np.full(n, np.nan)
         source = np.zeros(n, dtype=np.int64)
         command = np.empty(n)
+        isolated = np.zeros((n, fk.NY), dtype=np.bool_)
+        iso_stat = np.full((n, fk.NY), np.nan)
         status, k_fail = fk.closed_loop_kernel(
             n_steps,
             np.ascontiguousarray(plant.initial_state, dtype=np.float64).copy(),
@@ -437,6 +484,7 @@ class FusedLoop:
             terms.stuck,
             terms.drop,
             terms.active,
+            np.array(plant._faults._zeros, dtype=np.float64),
             ref,
             obs._p,
             obs._qs,
@@ -450,6 +498,7 @@ class FusedLoop:
             obs_f,
             obs_i,
             det_f,
+            iso_f,
             sw_f,
             ctl_f,
             ctl_s,
@@ -463,6 +512,8 @@ class FusedLoop:
             feedback,
             source,
             command,
+            isolated,
+            iso_stat,
         )
         if status != fk.STATUS_OK:
             from eha_common.errors import InvalidCommandError
@@ -474,7 +525,25 @@ class FusedLoop:
         names = fk.SOURCE_NAMES
         src = tuple(names[i] for i in source.tolist())
         wall = time.perf_counter() - start
-        return LoopLog(t, truth, measured, valid, injected, est, flag, feedback, src, ref, command, self.stroke, wall)
+        windows = tuple((f.sensor, f.start, f.end) for f in plant.faults)
+        return LoopLog(
+            t,
+            truth,
+            measured,
+            valid,
+            injected,
+            est,
+            flag,
+            feedback,
+            src,
+            ref,
+            command,
+            self.stroke,
+            wall,
+            isolated,
+            windows,
+            iso_stat,
+        )
 
 
 def run_fused_params(params: Mapping[str, Mapping[str, Any]], duration: float) -> LoopLog:

@@ -11,8 +11,13 @@ equality tests in test_fused_loop.py compare every stream bit for bit):
     compose_reading           eha_plant_sim.faults.FaultInjector.apply       stuck latch, last output
                               (composition 1-5; the time-only terms come
                               precomputed, eha_bringup.scenario.fused)
-    observer_process          eha_observer.supervisor.SupervisedObserver      X, P_s, k, initialised, recovering
-                              + Ekbuio.initialize / step (health check)
+    observer_process          eha_observer.supervisor.SupervisedObserver      X, P_s, k, initialised, recovering,
+                              + Ekbuio.initialize (start-up prior, gated   from_sensor
+                              calibration) / step (health check)
+    isolator_step             eha_observer.isolation.SensorIsolator.step     bank states, CUSUMs, dropout counts,
+                              (+ _isolate / _sync; the main observer's       latched rows, synced
+                              valid rows masked as IsolatingObserver.process;
+                              numerics: eha_observer.bank, called as is)
     detector_update           eha_observer.detector.FaultDetector.update     flag, above, below
     switch_select             eha_ftc_switch.switch.FlagSwitch.select        mode, counts, last output
                               (lockstep: estimate and flag ages are 0)
@@ -34,7 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from eha_common.jit import njit
-from eha_observer import kernels
+from eha_observer import bank, kernels
 from eha_plant_sim.integrator import zoh_step_kernel
 
 FloatArray = npt.NDArray[np.float64]
@@ -61,7 +66,13 @@ OF_G = 1
 OF_MAX_TRACE = 2
 OF_VAR_V0 = 3  # initial_velocity_std ** 2
 OF_VAR_FILL = 4  # (50e5) ** 2: variance of a pressure that is unusable at initialisation
-OF_N = 5
+OF_HAS_PRIOR = 5  # 1: a start-up position is configured (initial.position_source prior)
+OF_INIT_POS = 6  # initial.position, m
+OF_INIT_POS_VAR = 7  # initial.position_std ** 2
+OF_CAL_GATE = 8  # start-up calibration bounds (Ekbuio._cal_gate, _cal_jump, _cal_drift; scaled units)
+OF_CAL_JUMP = 9
+OF_CAL_DRIFT = 10
+OF_N = 11
 OI_SUBSTEPS = 0
 OI_FAULT_ROW = 1
 OI_CAL_STEPS = 2
@@ -69,7 +80,22 @@ OI_N = 3
 OS_INIT = 0  # observer initialised (Ekbuio.initialized)
 OS_K = 1  # Ekbuio._k
 OS_RECOVERING = 2  # SupervisedObserver.recovering
-OS_N = 3
+OS_FROM_SENSOR = 3  # Ekbuio._from_sensor: the next initialisation starts from the reading
+OS_N = 4
+
+# ---- sensor isolation (eha_observer.isolation.SensorIsolator): float parameters -----------------------
+IF_ENABLED = 0
+IF_MEAN_SHIFT = 1
+IF_MEAN_THRESHOLD = 2
+IF_CLIP = 3
+IF_CONSISTENCY = 4
+IF_LOG_LAMBDA = 5  # math.log(variance_ratio)
+IF_INV_LAMBDA = 6  # 1.0 / variance_ratio
+IF_VAR_THRESHOLD = 7
+IF_DROPOUT = 8
+IF_KAPPA = 9  # detector threshold, m (the position entry's statistic)
+IF_N = 10
+NM = 3  # bank members, blind to rows 1, 2, 3 (isolation.MEMBER_ROWS)
 
 # ---- detector: float parameters, int state -------------------------------------------------------------
 DF_KAPPA = 0
@@ -164,13 +190,15 @@ def compose_reading(
     held: FloatArray,
     last_set: BoolArray,
     last: FloatArray,
+    zeros: FloatArray,
     out: FloatArray,
 ) -> None:
     """FaultInjector.apply's composition for one sample (eha_plant_sim.faults, steps 1-4), into `out` (4,).
 
     gain, add, rep_set, rep_val, stuck (4,): the sample's active-fault terms in configuration order
     (product of gains, sum of additive terms, first non-finite replacement, any stuck fault). held_set/held
-    are the stuck latches, last_set[0]/last the previous sample's outputs; all updated in place.
+    are the stuck latches, last_set[0]/last the previous sample's outputs; all updated in place. zeros (4,):
+    the sensors' zeros (a gain scales the reading about it: `sensors.position_zero`).
     """
     if not has_faults:
         for c in range(NY):
@@ -179,7 +207,8 @@ def compose_reading(
         last_set[0] = True
         return
     for c in range(NY):
-        y = gain[c] * healthy[c] + add[c]
+        z = zeros[c]
+        y = (gain[c] * healthy[c] if z == 0.0 else z + gain[c] * (healthy[c] - z)) + add[c]
         if rep_set[c]:
             y = rep_val[c]
         if stuck[c]:
@@ -217,20 +246,35 @@ def observer_initialize(
     limits: FloatArray,
     measurement_noise: FloatArray,
     state_scale2: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
     obs_f: FloatArray,
+    obs_i: IntArray,
+    obs_s: IntArray,
     X: FloatArray,
     Ps: FloatArray,
-) -> bool:
-    """Ekbuio.initialize: X, P_s (scaled) from y_0, in place; False when the position reading is unusable."""
+) -> int:
+    """Ekbuio.initialize (sample k = 0): X, P_s (scaled) in place, then with a start-up position prior and a
+    usable position reading the position-only update of Ekbuio._update_only.
+
+    Returns 0 where it raises before initialising (the position must come from an unusable reading), 1 when
+    initialised, 2 when initialised but the update raised (innovation covariance not positive definite).
+    """
     used, _ = kernels.screen(y, valid, limits)
-    if not used[0]:
-        return False
+    prior = obs_f[OF_HAS_PRIOR] != 0.0 and obs_s[OS_FROM_SENSOR] == 0
+    if not prior and not used[0]:
+        return 0
     var = np.zeros(NXA)
     for i in range(NXA):
         X[i] = 0.0
-    X[1] = y[0]
+    if prior:
+        X[1] = obs_f[OF_INIT_POS]
+        var[1] = obs_f[OF_INIT_POS_VAR]
+    else:
+        X[1] = y[0]
+        var[1] = measurement_noise[0]
     var[0] = obs_f[OF_VAR_V0]
-    var[1] = measurement_noise[0]
     for i in range(1, NY):
         if used[i]:
             X[i + 1] = y[i]
@@ -242,7 +286,34 @@ def observer_initialize(
         for j in range(NXA):
             Ps[i, j] = 0.0
         Ps[i, i] = var[i] / state_scale2[i]
-    return True
+    obs_s[OS_INIT] = 1
+    obs_s[OS_K] = 0
+    obs_s[OS_FROM_SENSOR] = 0
+    if not prior or not used[0]:
+        return 1
+    cal = obs_i[OI_CAL_STEPS] > 0
+    pos_only = np.zeros(NY, dtype=np.bool_)
+    pos_only[0] = True
+    Xu, Pu, _, _, _, _, st = kernels.update(
+        X,
+        Ps,
+        y,
+        pos_only,
+        rs,
+        C,
+        ebar_col,
+        obs_i[OI_FAULT_ROW],
+        obs_f[OF_G],
+        cal,
+        obs_f[OF_CAL_GATE],
+        obs_f[OF_CAL_JUMP],
+        obs_f[OF_CAL_DRIFT],
+    )
+    if st != kernels.STATUS_OK:
+        return 2
+    X[:] = Xu
+    Ps[:, :] = Pu
+    return 1
 
 
 @njit
@@ -250,6 +321,7 @@ def observer_step(
     y: FloatArray,
     valid: BoolArray,
     voltage: float,
+    mode: int,
     p: FloatArray,
     qs: FloatArray,
     rs: FloatArray,
@@ -270,7 +342,6 @@ def observer_step(
     """
     k = obs_s[OS_K] + 1
     cal = k < obs_i[OI_CAL_STEPS]
-    mode = 1 if voltage >= 0.0 else -1  # integrator.mode_for
     Xn, Psn, P, _, _, _, _, _, _, st = kernels.step(
         X,
         Ps,
@@ -289,6 +360,9 @@ def observer_step(
         obs_i[OI_FAULT_ROW],
         obs_f[OF_G],
         limits,
+        obs_f[OF_CAL_GATE],
+        obs_f[OF_CAL_JUMP],
+        obs_f[OF_CAL_DRIFT],
     )
     if st != kernels.STATUS_OK:
         return False
@@ -315,6 +389,7 @@ def observer_process(
     y: FloatArray,
     valid: BoolArray,
     voltage: float,
+    hold: bool,
     p: FloatArray,
     qs: FloatArray,
     rs: FloatArray,
@@ -332,44 +407,214 @@ def observer_process(
     det_f: FloatArray,
     det_s: IntArray,
     sup_flag: BoolArray,
-) -> tuple[bool, bool, bool]:
-    """SupervisedObserver.process (no `initialise` request): returns (estimate present, flag, usable).
+) -> tuple[bool, bool, bool, bool]:
+    """SupervisedObserver.process (no `initialise` request; `hold`: predict with every valve closed):
+    returns (estimate present, flag, usable, calibrating).
 
-    The estimate is X (updated in place). sup_flag[0] is SupervisedObserver.flag (the last flag).
+    The estimate is X (updated in place), its sample index obs_s[OS_K]. sup_flag[0] is SupervisedObserver.flag.
     """
     calibrating = False
-    ok = False
+    failed = False
+    mode = 0 if hold else (1 if voltage >= 0.0 else -1)  # integrator.mode_for(voltage, hold)
     if obs_s[OS_INIT] == 0:
-        if observer_initialize(y, valid, limits, measurement_noise, state_scale2, obs_f, X, Ps):
-            obs_s[OS_INIT] = 1
-            obs_s[OS_K] = 0
-            calibrating = True
-            ok = True
+        code = observer_initialize(
+            y, valid, limits, measurement_noise, state_scale2, rs, C, ebar_col, obs_f, obs_i, obs_s, X, Ps
+        )
+        if code == 0:
+            return False, sup_flag[0], False, False  # no usable position to start from: try on the next sample
+        if code == 2:
+            failed = True  # initialised, then the update raised: the failure path below
         else:
-            return False, sup_flag[0], False  # no usable position to start from: try on the next sample
+            calibrating = obs_i[OI_CAL_STEPS] > 0
     else:
-        ok = observer_step(y, valid, voltage, p, qs, rs, C, ebar_col, limits, inv_norm2, obs_f, obs_i, obs_s, X, Ps)
+        ok = observer_step(
+            y, valid, voltage, mode, p, qs, rs, C, ebar_col, limits, inv_norm2, obs_f, obs_i, obs_s, X, Ps
+        )
         if ok:
             calibrating = obs_s[OS_K] < obs_i[OI_CAL_STEPS]
         else:
-            # Failure: reset the filter and the detector, re-initialise from this sample's measurements.
-            obs_s[OS_INIT] = 0
-            det_s[DS_FLAG] = 0
-            det_s[DS_ABOVE] = 0
-            det_s[DS_BELOW] = 0
-            obs_s[OS_RECOVERING] = 1
-            if observer_initialize(y, valid, limits, measurement_noise, state_scale2, obs_f, X, Ps):
-                obs_s[OS_INIT] = 1
-                obs_s[OS_K] = 0
-                calibrating = True
-            else:
-                sup_flag[0] = False
-                return False, False, False
+            failed = True
+    if failed:
+        # Failure: reset the filter (from the reading: mid-run) and the detector, re-initialise from this sample.
+        obs_s[OS_INIT] = 0
+        obs_s[OS_K] = -1
+        obs_s[OS_FROM_SENSOR] = 1
+        det_s[DS_FLAG] = 0
+        det_s[DS_ABOVE] = 0
+        det_s[DS_BELOW] = 0
+        obs_s[OS_RECOVERING] = 1
+        code = observer_initialize(
+            y, valid, limits, measurement_noise, state_scale2, rs, C, ebar_col, obs_f, obs_i, obs_s, X, Ps
+        )
+        if code == 1:
+            calibrating = obs_i[OI_CAL_STEPS] > 0
+        else:
+            sup_flag[0] = False
+            return False, False, False, False
     if obs_s[OS_RECOVERING] != 0 and not calibrating:
         obs_s[OS_RECOVERING] = 0
     flag = detector_update(X[NXA - 1], det_f, det_s)
     sup_flag[0] = flag
-    return True, flag, obs_s[OS_RECOVERING] == 0
+    return True, flag, obs_s[OS_RECOVERING] == 0, calibrating
+
+
+@njit
+def _isolator_sync(
+    X: FloatArray,
+    Ps: FloatArray,
+    Xb: FloatArray,
+    Psb: FloatArray,
+    blind: BoolArray,
+    latched: BoolArray,
+    gp: FloatArray,
+    gn: FloatArray,
+    gv: FloatArray,
+    zprev: FloatArray,
+) -> None:
+    """SensorIsolator._sync: every member takes (X, Ps scaled) and its blind rows; the tests start afresh."""
+    for i in range(NM):
+        for j in range(NXA):
+            Xb[i, j] = X[j]
+            for t in range(NXA):
+                Psb[i, j, t] = Ps[j, t]
+        for c in range(NY):
+            blind[i, c] = latched[c]
+        blind[i, i + 1] = True
+    for i in range(NM):
+        for c in range(NY):
+            gp[i, c] = 0.0
+            gn[i, c] = 0.0
+            gv[i, c] = 0.0
+            zprev[i, c] = math.nan
+
+
+@njit
+def isolator_step(
+    k_est: int,
+    calibrating: bool,
+    flag: bool,
+    d: float,
+    y: FloatArray,
+    valid: BoolArray,
+    voltage: float,
+    hold: bool,
+    p: FloatArray,
+    qs: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    limits: FloatArray,
+    obs_f: FloatArray,
+    obs_i: IntArray,
+    iso_f: FloatArray,
+    X: FloatArray,
+    Ps: FloatArray,
+    Xb: FloatArray,
+    Psb: FloatArray,
+    blind: BoolArray,
+    gp: FloatArray,
+    gn: FloatArray,
+    gv: FloatArray,
+    zprev: FloatArray,
+    zlast: FloatArray,
+    nodata: IntArray,
+    latched: BoolArray,
+    rows: IntArray,
+    synced: BoolArray,
+    isolated_out: BoolArray,
+    statistic_out: FloatArray,
+) -> None:
+    """SensorIsolator.step after the main observer's step (estimate of sample k_est, its d^s `d`, `flag`).
+
+    y, valid: the sample before masking. On a pressure isolation the main observer's X, Ps (scaled) take
+    the blind member's state (SensorIsolator._isolate -> Ekbuio.load_state). Writes isolated_out (4,) and
+    statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
+    """
+    dropout = iso_f[IF_DROPOUT]
+    for c in range(NY):
+        statistic_out[c] = math.nan
+    if iso_f[IF_ENABLED] != 0.0:
+        if k_est == 0 or not synced[0]:  # the main observer (re-)initialised: start from its state
+            _isolator_sync(X, Ps, Xb, Psb, blind, latched, gp, gn, gv, zprev)
+            synced[0] = True
+            used, _ = kernels.screen(y, valid, limits)
+        else:
+            mode = 0 if hold else (1 if voltage >= 0.0 else -1)  # integrator.mode_for(voltage, hold)
+            z, used, status = bank.bank_step(
+                Xb,
+                Psb,
+                blind,
+                y,
+                valid,
+                voltage,
+                mode,
+                calibrating,
+                obs_f[OF_DT],
+                obs_i[OI_SUBSTEPS],
+                p,
+                qs,
+                rs,
+                C,
+                ebar_col,
+                obs_i[OI_FAULT_ROW],
+                obs_f[OF_G],
+                limits,
+            )
+            for i in range(NM):
+                if status[i] != 0:  # a member failed: it restarts from the main observer's state
+                    for j in range(NXA):
+                        Xb[i, j] = X[j]
+                        for t in range(NXA):
+                            Psb[i, j, t] = Ps[j, t]
+                    for c in range(NY):
+                        gp[i, c] = 0.0
+                        gn[i, c] = 0.0
+                        gv[i, c] = 0.0
+                        zprev[i, c] = math.nan
+                        z[i, c] = math.nan
+            zlast[:, :] = z
+            bank.cusum_update(
+                z, zprev, gp, gn, gv, iso_f[IF_MEAN_SHIFT], iso_f[IF_CLIP], iso_f[IF_LOG_LAMBDA], iso_f[IF_INV_LAMBDA]
+            )
+        for c in range(NY):
+            nodata[c] = 0 if used[c] else nodata[c] + 1
+        found, _why = bank.decide(
+            gp, gn, gv, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], iso_f[IF_CONSISTENCY], rows, latched
+        )
+        cand = np.empty(NY, dtype=np.int64)
+        nc = 0
+        if found >= 0:
+            cand[nc] = found
+            nc += 1
+        for c in range(1, NY):
+            if not latched[c] and nodata[c] >= dropout and c != found:
+                cand[nc] = c
+                nc += 1
+        for q in range(nc):  # SensorIsolator._isolate, in the candidates' order
+            row = cand[q]
+            i = row - 1
+            Xs = Xb[i].copy()
+            Pss = Psb[i].copy()
+            latched[row] = True
+            X[:] = Xs
+            Ps[:, :] = Pss
+            _isolator_sync(Xs, Pss, Xb, Psb, blind, latched, gp, gn, gv, zprev)
+            synced[0] = True
+        h_mean = iso_f[IF_MEAN_THRESHOLD]
+        h_var = iso_f[IF_VAR_THRESHOLD]
+        for i in range(NM):
+            r = i + 1
+            # Python max(a, b, c); the statistics are finite and >= +0.0, so the order cannot matter.
+            statistic_out[r] = max(max(gp[i, r] / h_mean, gn[i, r] / h_mean), gv[i, r] / h_var)
+    else:
+        used, _ = kernels.screen(y, valid, limits)
+        for c in range(NY):
+            nodata[c] = 0 if used[c] else nodata[c] + 1
+    for c in range(NY):
+        isolated_out[c] = latched[c]
+    if flag or nodata[0] >= dropout:
+        isolated_out[0] = True
+    statistic_out[0] = abs(d) / iso_f[IF_KAPPA] if math.isfinite(d) else math.inf
 
 
 @njit
@@ -635,6 +880,7 @@ def closed_loop_kernel(
     f_stuck: BoolArray,
     f_drop: BoolArray,
     f_active: BoolArray,
+    zeros: FloatArray,
     reference: FloatArray,
     p_obs: FloatArray,
     qs: FloatArray,
@@ -648,6 +894,7 @@ def closed_loop_kernel(
     obs_f: FloatArray,
     obs_i: IntArray,
     det_f: FloatArray,
+    iso_f: FloatArray,
     sw_f: FloatArray,
     ctl_f: FloatArray,
     ctl_s: FloatArray,
@@ -661,13 +908,16 @@ def closed_loop_kernel(
     feedback: FloatArray,
     source: IntArray,
     command: FloatArray,
+    iso_out: BoolArray,
+    iso_stat: FloatArray,
 ) -> tuple[int, int]:
     """Samples k = 0..n_steps of eha_bringup.scenario.closed_loop.ClosedLoop.run in one compiled loop.
 
     Inputs per sample (n = n_steps + 1 rows): draws (n, 4) standard normals of the sensor noise; the fault
     terms f_* (n, 4) and f_active (n,) (eha_bringup.scenario.fused.fault_terms); reference (n,) r(t_k).
     Outputs (preallocated, LoopLog's fields): truth (n, 5), measured (n, 4), valid_out (n, 4), injected (n,),
-    est (n, 6, NaN-filled), flag_out (n,), feedback (n,), source (n,) codes, command (n,).
+    est (n, 6, NaN-filled), flag_out (n,), feedback (n,), source (n,) codes, command (n,), iso_out (n, 4)
+    isolated sensors (False-filled), iso_stat (n, 4) isolation statistics (NaN-filled).
     Returns (status, k): STATUS_OK, or the failure and the sample it happened at.
     """
     n = n_steps + 1
@@ -684,6 +934,22 @@ def closed_loop_kernel(
     obs_s = np.zeros(OS_N, dtype=np.int64)
     det_s = np.zeros(DS_N, dtype=np.int64)
     sup_flag = np.zeros(1, dtype=np.bool_)
+    mvalid = np.empty(NY, dtype=np.bool_)
+    Xb = np.zeros((NM, NXA))
+    Psb = np.zeros((NM, NXA, NXA))
+    blind = np.zeros((NM, NY), dtype=np.bool_)
+    gp = np.zeros((NM, NY))
+    gn = np.zeros((NM, NY))
+    gv = np.zeros((NM, NY))
+    zprev = np.full((NM, NY), np.nan)
+    zlast = np.full((NM, NY), np.nan)
+    nodata = np.zeros(NY, dtype=np.int64)
+    latched = np.zeros(NY, dtype=np.bool_)
+    rows = np.array([1, 2, 3], dtype=np.int64)
+    synced = np.zeros(1, dtype=np.bool_)
+    iso_row = np.zeros(NY, dtype=np.bool_)
+    stat_row = np.full(NY, np.nan)
+    hold = False  # lockstep in-process loop: the plant is never in its safe state
     sw_s = np.zeros(SS_N, dtype=np.int64)
     sw_last = np.zeros(1)
     guard_last = np.zeros(1)
@@ -704,6 +970,7 @@ def closed_loop_kernel(
             held,
             last_set,
             last,
+            zeros,
             y,
         )
         for c in range(NY):
@@ -717,11 +984,15 @@ def closed_loop_kernel(
             injected[k] = y[0] - healthy[0] if valid[0] else math.nan
         else:
             injected[k] = 0.0
-        # 2. Observer + detector (SupervisedObserver.process).
-        present, flag, usable_flag = observer_process(
+        # 2. Observer + detector (IsolatingObserver.process -> SupervisedObserver.process): the main observer
+        # gets the sample without the isolated pressure rows, the bank gets it whole.
+        for c in range(NY):
+            mvalid[c] = valid[c] and not latched[c]
+        present, flag, usable_flag, calibrating = observer_process(
             y,
-            valid,
+            mvalid,
             u_prev,
+            hold,
             p_obs,
             qs,
             rs,
@@ -740,14 +1011,55 @@ def closed_loop_kernel(
             det_s,
             sup_flag,
         )
+        x_pos = math.nan
         if present:
             for i in range(NXA):
                 est[k, i] = X[i]
             flag_out[k] = flag
+            x_pos = X[1]  # the estimate of sample k, before a reconfiguration replaces the observer's state
+            # 2b. Sensor isolation (SensorIsolator.step).
+            isolator_step(
+                obs_s[OS_K],
+                calibrating,
+                flag,
+                X[NXA - 1],
+                y,
+                valid,
+                u_prev,
+                hold,
+                p_obs,
+                qs,
+                rs,
+                C,
+                ebar_col,
+                limits,
+                obs_f,
+                obs_i,
+                iso_f,
+                X,
+                Ps,
+                Xb,
+                Psb,
+                blind,
+                gp,
+                gn,
+                gv,
+                zprev,
+                zlast,
+                nodata,
+                latched,
+                rows,
+                synced,
+                iso_row,
+                stat_row,
+            )
+            for c in range(NY):
+                iso_out[k, c] = iso_row[c]
+                iso_stat[k, c] = stat_row[c]
         usable = present and usable_flag
         # 3. FTC switch.
         fb, src = switch_select(
-            bool(valid[0]), y[0], usable, X[1], present, flag_out[k] if present else False, sw_f, sw_s, sw_last
+            bool(valid[0]), y[0], usable, x_pos, present, flag_out[k] if present else False, sw_f, sw_s, sw_last
         )
         if not math.isfinite(fb):
             fb = math.nan
