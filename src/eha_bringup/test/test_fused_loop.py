@@ -1,7 +1,8 @@
 """The fused closed loop (eha_bringup.scenario.fused) against the step-by-step runner (closed_loop), stream by
 stream: truth, measurements, validity, injected fault, estimate (incl. d^s), flag, feedback, source,
 reference, command, and the sensor isolation (isolated sensors, isolation statistics). The issue allows
-1e-12 m; the twins do the same float64 operations in the same order, so the streams are asserted bit-identical (max |difference| = 0, NaN where the reference has NaN).
+1e-12 m; the twins do the same float64 operations in the same order, so the streams are asserted
+bit-identical (max |difference| = 0, NaN where the reference has NaN).
 
 The cases cover the seed's scenarios (sine + additive, saw + gain 0, multistep + gain 0.7), no fault, PID,
 FTC off, every fault kind of the injector (the fault catalogue, onsets moved after the calibration), several

@@ -605,7 +605,7 @@ def isolator_step(
         for i in range(NM):
             r = i + 1
             # Python max(a, b, c); the statistics are finite and >= +0.0, so the order cannot matter.
-            statistic_out[r] = max(max(gp[i, r] / h_mean, gn[i, r] / h_mean), gv[i, r] / h_var)
+            statistic_out[r] = max(gp[i, r] / h_mean, gn[i, r] / h_mean, gv[i, r] / h_var)
     else:
         used, _ = kernels.screen(y, valid, limits)
         for c in range(NY):
