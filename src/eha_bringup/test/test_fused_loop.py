@@ -90,7 +90,6 @@ def both(name: str, variant: str, duration: float, overrides: dict[str, dict[str
         ("gain_07_multistep", "ftc_on", 14.0, None),  # gain 0.7 from 12 s
         ("catalogue/sensor_faults", "none", 6.0, None),  # no fault
         ("additive_sine", "ftc_on", 16.0, {"controller": {"controller_type": "pid"}}),
-        ("gain_07_multistep", "ftc_off_seed_zero", 14.0, None),  # gain about the sensor zero 0.25 m
         (
             "gain_07_multistep",
             "ftc_on",
@@ -108,7 +107,6 @@ def both(name: str, variant: str, duration: float, overrides: dict[str, dict[str
         "multistep_gain07",
         "no_fault",
         "pid_sine",
-        "seed_zero_ftc_off",
         "pid_hold",
     ],
 )
@@ -118,6 +116,14 @@ def test_seed_scenarios_are_bit_identical(
     log = both(scenario, variant, duration, overrides)
     faulty = variant != "none"
     assert log.flag.any() == faulty  # each case reaches its fault (and the fault-free one raises no flag)
+
+
+def test_seed_zero_variant_is_bit_identical() -> None:
+    # gain_07_multistep ftc_off_seed_zero: the gain 0.7 from 12 s scales the reading about the sensor's zero
+    # 0.25 m (sensors.position_zero); small readings: no flag within 14 s, but the fault is injected.
+    log = both("gain_07_multistep", "ftc_off_seed_zero", 14.0)
+    late = log.t >= 12.0
+    assert np.all(log.injected_fault[~late] == 0.0) and np.any(np.abs(log.injected_fault[late]) > 1e-3)
 
 
 CATALOGUE_ONSET = 2.5  # s, after the observer's 2 s calibration
