@@ -129,8 +129,8 @@ def run_variants(args: argparse.Namespace, scenario_name: str) -> list[dict[str,
 
 def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
     from eha_bringup.scenario.closed_loop import run_inprocess
-    from eha_bringup.scenario.metrics import compute_metrics
     from eha_bringup.scenario.fused import run_fused
+    from eha_bringup.scenario.metrics import compute_metrics
 
     if getattr(args, "kill_at", None):
         raise CommandError("--kill-at needs the ROS graph (not --no-ros): it kills a node process")
