@@ -559,6 +559,9 @@ def isolator_step(
                 obs_i[OI_FAULT_ROW],
                 obs_f[OF_G],
                 limits,
+                obs_f[OF_CAL_GATE],
+                obs_f[OF_CAL_JUMP],
+                obs_f[OF_CAL_DRIFT],
             )
             for i in range(NM):
                 if status[i] != 0:  # a member failed: it restarts from the main observer's state
