@@ -70,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--live-check",
         type=float,
-        default=1.5,
+        default=3.0,
         metavar="S",
         help="seconds of graph discovery before deciding that no live node publishes the played topics",
     )

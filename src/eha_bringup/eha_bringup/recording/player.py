@@ -141,17 +141,27 @@ class BagPlayer:
 
     def live_publishers(self, wait_s: float) -> dict[str, list[str]]:
         """Other publishers on the topics this player would publish on: topic -> node names, gathered from the
-        graph over `wait_s` (discovery of a live graph takes a moment; nodes not yet named are left out)."""
+        graph over `wait_s` (discovery of a live graph takes a moment). A writer whose node is not named yet
+        (rmw's `_NODE_NAME_UNKNOWN_`, common on a loaded machine) counts too: an endpoint on the topic is enough
+        to refuse, its name is filled in when discovery gives it."""
         me = (self.node.get_name(), self.node.get_namespace())
         deadline = time.monotonic() + wait_s
-        live: dict[str, set[str]] = {}
+        named: dict[str, set[str]] = {}
+        unnamed: set[str] = set()  # topics with a writer whose node discovery has not named yet
         while True:
             for topic in self.published_topics:
                 for i in self.node.get_publishers_info_by_topic(topic):
-                    if (i.node_name, i.node_namespace) != me and i.node_name != "_NODE_NAME_UNKNOWN_":
-                        live.setdefault(topic, set()).add(i.node_namespace.rstrip("/") + "/" + i.node_name)
+                    if (i.node_name, i.node_namespace) == me:
+                        continue
+                    if i.node_name == "_NODE_NAME_UNKNOWN_":
+                        unnamed.add(topic)
+                    else:
+                        named.setdefault(topic, set()).add(i.node_namespace.rstrip("/") + "/" + i.node_name)
             if time.monotonic() >= deadline:
-                return {t: sorted(n) for t, n in sorted(live.items())}
+                return {
+                    t: sorted(named.get(t) or {"(a node not yet named by discovery)"})
+                    for t in sorted(set(named) | unnamed)
+                }
             time.sleep(0.05)
 
     def publisher_qos(self, topic: str) -> QoSProfile:
