@@ -46,6 +46,7 @@ from eha_bringup.errors import CommandError
 from eha_bringup.scenario import fused_kernels as fk
 from eha_bringup.scenario.closed_loop import ClosedLoop, LoopLog
 from eha_bringup.scenario.definition import Scenario
+from eha_common.sources import TOLERANCE_KEY
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -203,6 +204,12 @@ def _check_parameters(params: Mapping[str, Mapping[str, Any]]) -> None:
                 continue
             if node == "controller" and name.startswith("reference."):
                 continue  # r(t_k) comes from the reference generator itself
+            if (
+                name.startswith("sources.")
+                or name == TOLERANCE_KEY
+                or (node == "ftc_switch" and name == "sample_period")
+            ):
+                continue  # the input guard's settings act on ROS messages only (eha_common.input_guard)
             unknown.append(f"{node}.{name}")
     extra_nodes = sorted(set(params) - set(SUPPORTED_PARAMETERS))
     if extra_nodes:
