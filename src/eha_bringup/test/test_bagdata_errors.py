@@ -148,6 +148,10 @@ def test_zstd_chunks_read_and_a_corrupt_chunk_is_skipped_with_its_time_span(tmp_
     assert f"chunk at byte {first_chunk.chunk_start_offset} cannot be read" in notes
     assert f"from log time {first_chunk.message_start_time / 1e9:.3f} s" in notes
     # The samples of the skipped chunk are missing; the rest is intact.
+    # Samples 0 .. k_end lie in the skipped chunk; the chunk may end inside sample k_end (its topics split over
+    # two chunks): the reader then keeps k_end with the parts of the skipped chunk marked missing.
     lost = round((first_chunk.message_end_time - 10**15) / MS) + 1
-    assert rec2.n == N - lost and rec2.valid.all()
-    np.testing.assert_array_equal(rec2.y, rec.y[lost:])
+    split = int(rec2.n == N - lost + 1)
+    assert rec2.n in (N - lost, N - lost + 1)
+    assert rec2.valid[split:].all() and (not split or (rec2.valid[0].any() and not rec2.valid[0].all()))
+    np.testing.assert_array_equal(rec2.y[split:], rec.y[lost:])

@@ -122,4 +122,4 @@ def test_installed_eha_finds_the_scenarios_and_the_catalogue(install: Path) -> N
     where, names, variants = probe.stdout.split()
     assert where == str(install / "eha_bringup" / "share" / "eha_bringup" / "config" / "scenarios")
     assert names.split(",") == sorted(p.stem for p in (ROOT / "config" / "scenarios").glob("*.yaml"))
-    assert int(variants) == 10  # the fault catalogue: nine kinds and `none` (docs/faults.md)
+    assert int(variants) == 26  # the fault catalogue: 10 position-sensor rows, 16 pressure rows (docs/faults.md)
