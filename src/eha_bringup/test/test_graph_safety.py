@@ -215,8 +215,12 @@ def test_sigkill_of_eha_run_leaves_no_orphans_and_a_recoverable_bag(tmp_path: Pa
         deadline = time.monotonic() + 90.0
         while time.monotonic() < deadline and not (mcap.exists() and mcap.stat().st_size > 300_000):
             time.sleep(0.1)
-        nodes = _children(proc.p.pid)
-        assert len(nodes) == 4, nodes
+        children = _children(proc.p.pid)
+        # The four node processes and the recorder's bag writer (eha_bringup.bag.writer_process): none may
+        # outlive the run.
+        writers = [p for p in children if b"writer_process" in (Path("/proc") / str(p) / "cmdline").read_bytes()]
+        nodes = [p for p in children if p not in writers]
+        assert len(nodes) == 4 and len(writers) == 1, children
         for pid in nodes:  # every node on the requested domain, localhost discovery only
             environ = dict(
                 kv.split("=", 1) for kv in (Path("/proc") / str(pid) / "environ").read_text().split("\0") if "=" in kv
@@ -228,19 +232,25 @@ def test_sigkill_of_eha_run_leaves_no_orphans_and_a_recoverable_bag(tmp_path: Pa
     finally:
         proc.kill()
     deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline and any(_alive(p) for p in nodes):
+    while time.monotonic() < deadline and any(_alive(p) for p in children):
         time.sleep(0.1)
-    survivors = [p for p in nodes if _alive(p)]
+    survivors = [p for p in children if _alive(p)]
     for p in survivors:
         os.kill(p, signal.SIGKILL)
-    assert not survivors, "node processes outlived a SIGKILLed eha run"
-    assert not (bag / "metadata.yaml").exists()  # the recorder had no chance to finish the bag
-    fix = eha("record", "--recover", str(bag), env=env)
-    assert fix.wait(120.0) == 0, fix.text()
-    n = int(re.search(r"recovered (\d+) messages", "\n".join(fix.out)).group(1))  # type: ignore[union-attr]
-    msgs = read_bag(bag)
-    assert sum(len(v) for v in msgs.values()) == n > 1000
-    assert on_disk > 0 and (bag / "additive_sine__ftc_on.mcap.damaged").exists()
+    assert not survivors, "node or writer processes outlived a SIGKILLed eha run"
+    if (bag / "metadata.yaml").exists():
+        # The bag writer runs in its own process (bag/writer_process.py): when eha run dies it finishes the bag
+        # from what it was handed, so the bag is complete without recovery.
+        msgs = read_bag(bag)
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert sum(len(v) for v in msgs.values()) == meta["message_count"] > 1000
+    else:  # the writer was killed too: the damaged bag is recovered
+        fix = eha("record", "--recover", str(bag), env=env)
+        assert fix.wait(120.0) == 0, fix.text()
+        n = int(re.search(r"recovered (\d+) messages", "\n".join(fix.out)).group(1))  # type: ignore[union-attr]
+        msgs = read_bag(bag)
+        assert sum(len(v) for v in msgs.values()) == n > 1000
+        assert on_disk > 0 and (bag / "additive_sine__ftc_on.mcap.damaged").exists()
     custom = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
     assert custom["eha.scenario"] == "additive_sine" and "detector.kappa" in custom["eha.params"]  # from the sidecar
     # What was recovered is a consistent run: sample stamps without gaps on the truth topic.
