@@ -33,6 +33,7 @@ NS = 1_000_000_000
 CAL = 0.5  # s: short start-up calibration so most of the 2.5 s run is the UIO path
 N = 2500
 FAULT_AT_S = 1.5
+PLAYER = "bench_player"  # the player node, named so that the observer can pin it as its source
 
 
 def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
@@ -59,7 +60,16 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
 
     env = ros_env()
     with testing.private_context(int(env["ROS_DOMAIN_ID"])) as ctx:
-        node = ObserverNode(context=ctx, parameter_overrides=[Parameter("calibration_time", value=CAL)])
+        # The observer pins its sources (eha_common.input_guard): on the bench it is told to take the player's.
+        node = ObserverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("calibration_time", value=CAL),
+                Parameter("sources.plant", value=PLAYER),
+                Parameter("sources.controller", value=PLAYER),
+                Parameter("isolation.enabled", value=False),  # eha tune replays the EKBUIO without the bank
+            ],
+        )
         peer = rclpy.create_node("fault_listener", context=ctx)
         live: dict[int, float] = {}
 
@@ -81,7 +91,9 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
         exe.add_node(node)
         exe.add_node(peer)
         try:
-            play = eha("play", str(bag), "--rate", "0.25", "--wait-for-subscribers", "20", env=env)
+            play = eha(
+                "play", str(bag), "--rate", "0.25", "--wait-for-subscribers", "20", "--node-name", PLAYER, env=env
+            )
             testing.spin_until(exe, lambda: play.p.poll() is not None and len(live) >= len(processed) > 0, 60.0)
             testing.spin_until(exe, lambda: len(live) >= N, 2.0)
             assert play.wait() == 0, play.text()

@@ -68,6 +68,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="play even when a live node publishes the topics played (its subscribers drop the replay as foreign)",
     )
     p.add_argument(
+        "--node-name",
+        default=None,
+        metavar="NAME",
+        help="the player node's name (default _eha_play_<pid>); a node that pins its sources accepts the replay "
+        "when its sources.* name this node (docs/security.md), e.g. an observer on the bench",
+    )
+    p.add_argument(
         "--live-check",
         type=float,
         default=3.0,
@@ -134,6 +141,7 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
             loop=args.loop,
             generate_clock=args.clock == "on",
             rename=topic_mapping(names, args.namespace, args.remap),
+            node_name=args.node_name,
         )
         live = player.live_publishers(args.live_check)
         if live and not args.force:
