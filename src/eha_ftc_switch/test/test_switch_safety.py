@@ -179,21 +179,20 @@ def test_backwards_stamps_and_a_burst_of_missing_sensor_samples(ctx: Any) -> Non
             rig.observer(k, 0.1 * k + 0.001, 0.0)
             rig.plant(k, 0.1 * k)
             assert rig.wait(k)
-        late_before = rig.node.matcher.stats.late
-        rig.plant(1, 0.5)  # an old stamp (decided, still cached): its cached answer again, no new decision
-        assert rig.wait(4) and rig.last() == (1, [pytest.approx(0.1)])
-        rig.observer(2, 0.7, 1.0)  # observer outputs for a decided stamp: late, ignored
-        testing.spin_until(rig.exe, lambda: False, 0.05)
-        assert rig.node.matcher.stats.late > late_before and len(rig.feedback) == 4
+        dropped_before = rig.node.input_guard.gate.dropped()
+        rig.plant(1, 0.5)  # an old stamp: dropped by the stamp discipline (eha_common.stamp_gate), no answer
+        rig.observer(2, 0.7, 1.0)  # observer outputs for an old stamp: dropped too
+        assert not testing.spin_until(rig.exe, lambda: len(rig.feedback) > 3, 0.2)
+        assert rig.node.input_guard.gate.dropped() > dropped_before and len(rig.feedback) == 3
         assert rig.node.switch.stats.samples == 3
         # A burst of 5 missing sensor samples: bridged 3 (max_missing_sensor_samples), then the sensor is faulty.
         for k in range(4, 9):
             rig.observer(k, 0.4 + 0.001 * k, 0.0)
-            assert rig.wait(k + 1, timeout=3.0)
+            assert rig.wait(k, timeout=3.0)
         assert rig.node.switch.mode is Mode.ESTIMATE and rig.node.switch.stats.sensor_missing == 5
         rig.observer(9, 0.5, 0.0)
         rig.plant(9, 0.45)
-        assert rig.wait(10) and rig.last() == (9, [pytest.approx(0.5)])  # latched on the estimate
+        assert rig.wait(9) and rig.last() == (9, [pytest.approx(0.5)])  # latched on the estimate
     finally:
         rig.close()
 

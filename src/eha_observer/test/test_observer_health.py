@@ -169,11 +169,12 @@ def test_backwards_stamps_and_a_dropped_burst_then_a_silent_stream(ctx: Any, run
         assert rig.stamps() == [t0 + k * MS for k in range(200)]  # the burst was predicted over, in order
         assert rig.node.sync.counters.predict_only == 20
         n = len(rig.estimates)
-        rig.sample(t0 + 10 * MS, run.measured[10])  # 190 samples backwards: older than the cache of 64
-        rig.sample(t0 + 150 * MS, run.measured[150])  # a duplicate within the cache: answered again
-        testing.spin_until(rig.exe, lambda: False, 0.1)
-        assert rig.node.sync.counters.stale >= 4  # the four parts of the old sample, ignored
-        assert rig.stamps()[n:] == [t0 + 150 * MS]
+        rig.sample(t0 + 10 * MS, run.measured[10])  # 190 samples backwards
+        rig.sample(t0 + 150 * MS, run.measured[150])  # older than the last one processed, within the cache
+        # Both are older than the last sample processed: the stamp discipline drops them (eha_common.stamp_gate;
+        # only a re-publish of the latest stamp is answered again), nothing is published, nothing changes.
+        assert not testing.spin_until(rig.exe, lambda: len(rig.estimates) > n, 0.2)
+        assert rig.node.input_guard.gate.dropped() >= 8  # the four parts of each old sample
         # The stream stops: the diagnostics name the silent inputs.
         assert testing.spin_until(
             rig.exe, lambda: bool(rig.diag) and "position" in rig.diag_kv().get("silent_inputs", ""), 5.0
