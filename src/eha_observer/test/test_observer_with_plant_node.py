@@ -24,6 +24,9 @@ N = 400
 FAULT = StepFault(name="bias", start=0.25, value=0.05)
 
 
+CTL = "fake_controller"  # the test's controller node, named as the nodes' expected command source
+
+
 def _ns(msg: JointState) -> int:
     return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
 
@@ -32,12 +35,19 @@ def test_lockstep_ring_with_the_plant_node() -> None:
     fault_params = specs_to_params([FAULT])
     plant_overrides = [Parameter(k, value=v) for k, v in fault_params.items()]
     with testing.private_context() as ctx:
-        plant = PlantSimNode(context=ctx, parameter_overrides=plant_overrides)
+        # The plant and the observer pin their command source (eha_common.input_guard): the fake controller.
+        plant = PlantSimNode(
+            context=ctx, parameter_overrides=[*plant_overrides, Parameter("sources.controller", value=CTL)]
+        )
         obs = ObserverNode(
             context=ctx,
-            parameter_overrides=[Parameter("calibration_time", value=0.1), Parameter("sample_timeout", value=1.0)],
+            parameter_overrides=[
+                Parameter("calibration_time", value=0.1),
+                Parameter("sample_timeout", value=1.0),
+                Parameter("sources.controller", value=CTL),
+            ],
         )
-        ctl = rclpy.create_node("fake_controller", context=ctx)
+        ctl = rclpy.create_node(CTL, context=ctx)
         exe = testing.make_executor(ctx)
         for n in (plant, obs, ctl):
             exe.add_node(n)
