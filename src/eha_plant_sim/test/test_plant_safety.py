@@ -71,6 +71,11 @@ class Controller:
         self.diag.append((st.level, st.message, {kv.key: kv.value for kv in st.values}))
 
 
+# Issue 11 open, a known defect: the stamp gate compares with the last ACCEPTED stamp, so a command stamped
+# ahead (within stamps.tolerance) from the pinned source makes the real one after it look old.
+STAMP_GATE_DEFECT = "issue 11 open: stamp gate against the last accepted stamp (a stray future stamp hides the next)"
+
+
 @contextmanager
 def rig(**params: object) -> Iterator[tuple[PlantSimNode, Controller, object]]:
     # The plant pins its command source (eha_common.input_guard): the fake controller below.
@@ -180,10 +185,7 @@ def test_lockstep_stall_is_an_error_and_sim_time_waits() -> None:
         assert wait_diag(ex, ctl, lambda lvl, msg, kv: lvl != DiagnosticStatus.ERROR and kv["safe_state"] == "no")
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 11 open, known defect: the stamp gate compares with the last ACCEPTED stamp, so a command stamped ahead (within stamps.tolerance) from the pinned source makes the real one after it look old (docs/security.md)",
-)
+@pytest.mark.xfail(strict=False, reason=STAMP_GATE_DEFECT)
 def test_lockstep_command_flood_changes_nothing_but_the_counters() -> None:
     rng = random.Random(5)
     n = 150
@@ -210,10 +212,7 @@ def test_lockstep_command_flood_changes_nothing_but_the_counters() -> None:
     assert int(kv["commands_ignored_stamp"]) >= 30 * (n - 1)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 11 open, known defect: the stamp gate compares with the last ACCEPTED stamp, so a command stamped ahead (within stamps.tolerance) from the pinned source makes the real one after it look old (docs/security.md)",
-)
+@pytest.mark.xfail(strict=False, reason=STAMP_GATE_DEFECT)
 def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
     with rig(clock_mode="realtime") as (plant, ctl, ex):
         ctl.volts = 0.5
