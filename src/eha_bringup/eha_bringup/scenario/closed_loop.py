@@ -195,8 +195,7 @@ def run_inprocess(
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> LoopLog:
     """Run one scenario variant with the cores only (no ROS)."""
-    from eha_bringup.scenario.definition import graph_params
+    from eha_bringup.scenario.definition import inprocess_params
 
-    duration = scenario.duration if duration is None else float(duration)
-    params = graph_params(scenario, variant, "lockstep", duration, overrides)
-    return ClosedLoop(params).run(duration)
+    params, seconds = inprocess_params(scenario, variant, duration, overrides)
+    return ClosedLoop(params).run(seconds)

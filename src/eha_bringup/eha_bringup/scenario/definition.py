@@ -209,3 +209,11 @@ def graph_params(
     params["plant_sim"]["stop_time"] = float(duration)
     params["plant_sim"]["start_mode"] = "on_request"  # started once the recorder listens to every topic
     return params
+
+
+def inprocess_params(
+    scenario: Scenario, variant: str, duration: float | None, overrides: Mapping[str, Mapping[str, Any]] | None
+) -> tuple[dict[str, dict[str, Any]], float]:
+    """(every node's parameters, duration in s) of an in-process run: lockstep, the scenario's duration by default."""
+    duration = scenario.duration if duration is None else float(duration)
+    return graph_params(scenario, variant, "lockstep", duration, overrides), duration

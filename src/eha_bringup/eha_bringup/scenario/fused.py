@@ -566,8 +566,7 @@ def run_fused(
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> LoopLog:
     """`closed_loop.run_inprocess` through the fused loop: the same arguments, the same LoopLog."""
-    from eha_bringup.scenario.definition import graph_params
+    from eha_bringup.scenario.definition import inprocess_params
 
-    duration = scenario.duration if duration is None else float(duration)
-    params = graph_params(scenario, variant, "lockstep", duration, overrides)
-    return FusedLoop(params).run(duration)
+    params, seconds = inprocess_params(scenario, variant, duration, overrides)
+    return FusedLoop(params).run(seconds)
