@@ -12,7 +12,16 @@ stream and verdict) when:
   AHEAD     more than `tolerance` ahead of the expected next stamp t_ring + dt (lockstep) or t_ring + the
             receiver's elapsed time since t_ring was accepted (realtime, `now_ns` on a monotonic clock), with
             t_ring the newest stamp accepted on ANY of the gate's streams (the node's ring time: a stream
-            silent through a sensor dropout catches up with the others' stamps).
+            silent through a sensor dropout catches up with the others' stamps); or, on a stream with a
+            horizon (`bound`), any stamp past the horizon, whatever the tolerance.
+
+A horizon is what the receiver itself knows of a stream's future: the plant's commands answer the samples it
+published, so a command stamped after the plant's newest sample cannot be a real answer (`bound(COMMAND,
+t_published)` at each publish). Without it a stray stamp from the expected source a few samples ahead
+(within the tolerance) would be accepted and then make the real answers before it look OLD: the plant would
+wait for an answer it had dropped. Streams whose future the receiver cannot know (sensors, estimates) keep
+the tolerance: a stray ahead stamp from the *pinned* source there is accepted, and the samples before it are
+then dropped as OLD (at most `tolerance` of them; a foreign source never gets this far).
 
 The first stamp after start or `reset()` anchors the timeline and is accepted (the observer's sample grid is
 anchored the same way): realtime stamps are not compared with the receiver's own clock, since a hardware
@@ -27,7 +36,9 @@ Hand-derived example (dt = 1 ms, lockstep, tolerance 0.5 s):
     gate.check("a", 0) OK; gate.check("a", 1_000_000) OK; gate.check("a", 0) OLD;
     gate.check("b", 502_000_000) OK (ring time 1 ms: expected 2 ms, exactly 500 ms ahead);
     gate.check("a", 1_003_000_001) OFF_GRID; gate.check("a", 1_004_000_000) AHEAD (501 ms past the expected
-    503 ms); gate.check("a", 1_003_000_000) OK (exactly the tolerance).
+    503 ms); gate.check("a", 1_003_000_000) OK (exactly the tolerance);
+    gate.bound("c", 5_000_000); gate.check("c", 6_000_000) AHEAD (past the horizon, well inside the tolerance);
+    gate.check("c", 5_000_000) OK.
 """
 
 from __future__ import annotations
@@ -82,6 +93,7 @@ class StampGate:
 
     rules: StampRules
     last: dict[str, int] = field(default_factory=dict)  # newest accepted stamp per stream
+    horizon: dict[str, int] = field(default_factory=dict)  # stream -> newest stamp that can exist (`bound`)
     drops: dict[str, dict[Verdict, int]] = field(default_factory=dict)  # stream -> verdict -> count
     resets: int = 0
     _ring_ns: int | None = None  # newest stamp accepted on any stream
@@ -101,6 +113,9 @@ class StampGate:
         last = self.last.get(stream)
         if last is not None and stamp < last:
             return Verdict.OLD
+        horizon = self.horizon.get(stream)
+        if horizon is not None and stamp > horizon:
+            return Verdict.AHEAD
         if self._ring_ns is None:
             return Verdict.OK  # the first stamp anchors the timeline
         expected = self._ring_ns + (r.dt_ns if r.lockstep else max(now_ns - self._ring_now, 0) + r.dt_ns)
@@ -119,6 +134,10 @@ class StampGate:
             per[v] = per.get(v, 0) + 1
         return v
 
+    def bound(self, stream: str, horizon_ns: int) -> None:
+        """From now on no stamp on `stream` after `horizon_ns` is real (module docstring); kept over `reset()`."""
+        self.horizon[stream] = horizon_ns
+
     def dropped(self, stream: str | None = None) -> int:
         """Stamps dropped on `stream` (all streams when None)."""
         items: Iterable[dict[Verdict, int]] = self.drops.values() if stream is None else [self.drops.get(stream, {})]
@@ -129,7 +148,8 @@ class StampGate:
         return ",".join(f"{s}:{v.value}={n}" for s, per in sorted(self.drops.items()) for v, n in per.items() if n)
 
     def reset(self) -> None:
-        """Forget the stamps seen (a new publisher replaced the expected one); drop counts are kept."""
+        """Forget the stamps seen (a new publisher replaced the expected one); drop counts and horizons are kept
+        (a horizon is the receiver's own knowledge, not the old publisher's)."""
         self.last.clear()
         self._ring_ns = None
         self.resets += 1

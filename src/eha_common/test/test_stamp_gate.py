@@ -56,6 +56,22 @@ def test_realtime_expected_stamp_follows_the_receivers_clock() -> None:
     assert g.check("s", t0, now_ns=50 + 2001 * MS) is Verdict.OLD
 
 
+def test_a_horizon_drops_stamps_the_receiver_knows_cannot_exist() -> None:
+    # The plant's commands: it published samples up to 5 ms, so a command stamped 6 ms (inside the 0.5 s
+    # tolerance) answers nothing; without the horizon it would be accepted and hide the real 5 ms answer.
+    g = lockstep()
+    assert g.check("c", 4 * MS) is Verdict.OK
+    g.bound("c", 5 * MS)
+    assert g.check("c", 6 * MS) is Verdict.AHEAD and g.check("c", 8 * MS) is Verdict.AHEAD
+    assert g.last["c"] == 4 * MS and g.ring_ns == 4 * MS  # nothing moved
+    assert g.check("c", 5 * MS) is Verdict.OK  # the real answer still gets through
+    assert g.check("other", 400 * MS) is Verdict.OK  # other streams keep the tolerance
+    g.reset()
+    assert g.horizon == {"c": 5 * MS}  # the receiver's knowledge survives a change of publisher
+    assert g.check("c", 6 * MS) is Verdict.AHEAD
+    assert g.summary() == "c:ahead=3"
+
+
 def test_reset_re_anchors() -> None:
     g = lockstep()
     g.check("x", 9000 * MS)

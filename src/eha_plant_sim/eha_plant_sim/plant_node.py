@@ -205,6 +205,8 @@ class PlantSimNode(Node):
         self._last_sample = sample
         self._published += 1
         stamp_ns = self._sample_stamp_ns(sample.k)
+        # A command answers a published sample: one stamped later is no answer (eha_common.stamp_gate horizon).
+        self.input_guard.gate.bound(topics.COMMAND, stamp_ns)
         stamp = _stamp(stamp_ns)
         if self._pub_clock is not None:
             self._pub_clock.publish(ClockMsg(clock=stamp))

@@ -71,11 +71,6 @@ class Controller:
         self.diag.append((st.level, st.message, {kv.key: kv.value for kv in st.values}))
 
 
-# Issue 11 open, a known defect: the stamp gate compares with the last ACCEPTED stamp, so a command stamped
-# ahead (within stamps.tolerance) from the pinned source makes the real one after it look old.
-STAMP_GATE_DEFECT = "issue 11 open: stamp gate against the last accepted stamp (a stray future stamp hides the next)"
-
-
 @contextmanager
 def rig(**params: object) -> Iterator[tuple[PlantSimNode, Controller, object]]:
     # The plant pins its command source (eha_common.input_guard): the fake controller below.
@@ -185,7 +180,6 @@ def test_lockstep_stall_is_an_error_and_sim_time_waits() -> None:
         assert wait_diag(ex, ctl, lambda lvl, msg, kv: lvl != DiagnosticStatus.ERROR and kv["safe_state"] == "no")
 
 
-@pytest.mark.xfail(strict=False, reason=STAMP_GATE_DEFECT)
 def test_lockstep_command_flood_changes_nothing_but_the_counters() -> None:
     rng = random.Random(5)
     n = 150
@@ -201,6 +195,9 @@ def test_lockstep_command_flood_changes_nothing_but_the_counters() -> None:
         ctl.volts = 1.5
         assert spin_until(ex, lambda: len(ctl.truth) > n, 30.0)
         kv = plant.diagnostics()
+        # Older than the last answer or after the newest sample: dropped by the stamp gate (its horizon: the
+        # plant's newest sample); a re-sent answer to the previous sample: ignored by the plant.
+        gate_drops = plant.input_guard.gate.dropped(topics.COMMAND)
     got = np.array([ctl.truth[k * 1_000_000][:5] for k in range(n)])
     # The flood is ignored (other stamps, or the sample was answered already): the trajectory is exactly the
     # core's with 1.5 V, except that at k = 0, 7, 14, ... a NaN answer came first: the last valid voltage is
@@ -209,10 +206,9 @@ def test_lockstep_command_flood_changes_nothing_but_the_counters() -> None:
     volts[0] = 0.0
     ref = PlantSimulator(SimulatorConfig.from_config()).run(volts)
     np.testing.assert_array_equal(got, ref.truth)
-    assert int(kv["commands_ignored_stamp"]) >= 30 * (n - 1)
+    assert int(kv["commands_ignored_stamp"]) + gate_drops >= 30 * (n - 1)
 
 
-@pytest.mark.xfail(strict=False, reason=STAMP_GATE_DEFECT)
 def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
     with rig(clock_mode="realtime") as (plant, ctl, ex):
         ctl.volts = 0.5

@@ -29,6 +29,7 @@ BENCH_TARGETS: dict[str, str] = {
     "safety": "eha_bringup.bench.safety",
     "tune": "eha_bringup.bench.tune",
     "closed-loop": "eha_bringup.bench.closed_loop",
+    "stalled-reader": "eha_bringup.bench.stalled_reader",
 }
 
 

@@ -1,15 +1,14 @@
-"""A reliable keep-all subscriber on every reliable ring topic that the test SIGSTOPs (test helper).
+"""A reliable keep-all subscriber on every reliable ring topic, for `eha bench stalled-reader` to SIGSTOP.
 
-    python test/stalled_reader.py      # prints "matched" once each topic has matched a publisher
+    python -m eha_bringup.bench.stalled_reader_node    # prints "matched" once each topic has matched a publisher
 
 While it is stopped it acknowledges nothing: a keep-all writer would hold every sample for it and block.
 """
 
 from __future__ import annotations
 
-import time
-
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -40,9 +39,8 @@ def main() -> int:
             if not said and all(s.get_publisher_count() > 0 for s in subs):
                 print("matched", flush=True)
                 said = True
-            time.sleep(0.0)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # SIGINT / SIGTERM from the bench: the normal end
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
