@@ -51,6 +51,7 @@ observer:
       max_covariance_trace: 100.0 #          normalised trace of P above this (or non-finite): reset from the measurements
       input_timeout: 0.5          # s (wall) an input without messages this long is reported silent
     clock_mode: lockstep          #          lockstep (sim time, wait for the command of k-1) | realtime
+    sample_repeat_grace: 0.02     # s (wall) after a re-published part before the sample's missing parts count as dropouts
     sample_timeout: 0.3           # s (wall) an incomplete sample waits this long, then missing parts = dropout (> the plant's republish_timeout, so a part lost in transport is re-sent first)
     diagnostics_period: 0.1       # s        /diagnostics at 10 Hz
     diagnostics:

@@ -48,7 +48,10 @@ controller:
 # wall-clock give-ups (observer: a sample incomplete for sample_timeout; switch: a sensor sample missing for
 # sensor_grace) would then fire although nothing is lost, and change the lockstep result for a reason that is
 # not the flood's content. The plant re-publishes a lost sample after republish_timeout (0.1 s) anyway.
-PATIENT = {"observer": {"sample_timeout": 10.0}, "ftc_switch": {"sensor_grace": 1.0, "lockstep_timeout": 60.0}}
+PATIENT = {
+    "observer": {"sample_timeout": 10.0, "sample_repeat_grace": 1.0},
+    "ftc_switch": {"sensor_grace": 1.0, "lockstep_timeout": 60.0},
+}
 FLOODED = (topics.POSITION, *topics.PRESSURES, topics.COMMAND, topics.ESTIMATE, topics.FAULT_ESTIMATE, topics.FEEDBACK)
 
 

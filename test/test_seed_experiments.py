@@ -1,8 +1,9 @@
 """The seed's Section 5 experiments, in-process (the same cores as the graph; test_graph_equivalence.py
 proves the graph gives the same trajectory): the acceptance figures of the end-to-end issue.
 
-Full 30 s runs (about 5 s of wall time each): shortening them would cut the after-fault windows the
-checks compare.
+Full 30 s runs through the fused loop (bit-identical to the step-by-step runner for every seed scenario,
+src/eha_bringup/test/test_fused_loop.py; about 1 s of wall time each): shortening them would cut the
+after-fault windows the checks compare.
 """
 
 from __future__ import annotations
@@ -10,8 +11,8 @@ from __future__ import annotations
 import pytest
 
 from eha_bringup.results.experiments import CHECKS, SEED_SCENARIOS, evaluate
-from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
+from eha_bringup.scenario.fused import run_fused
 from eha_bringup.scenario.metrics import compute_metrics
 
 # The figures this model does not reproduce are listed, with the reason, in one place:
@@ -24,7 +25,7 @@ def metrics() -> dict[str, dict]:
     for name in SEED_SCENARIOS:
         sc = load_scenario(name)
         for variant in sc.variant_names():
-            log = run_inprocess(sc, variant)
+            log = run_fused(sc, variant)
             rows[sc.run_name(variant)] = compute_metrics(log.series()).as_dict()
     return rows
 

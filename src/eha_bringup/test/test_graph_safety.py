@@ -64,6 +64,22 @@ def start_run(tmp: Path, *args: str, env: dict[str, str] | None = None) -> Proc:
     )
 
 
+PROGRESS = re.compile(r"^\s*t =\s*([\d.]+) / ")  # eha run's progress line (sim s; every 10 s off a terminal)
+
+
+def wait_for_sim_time(proc: Proc, t: float, timeout: float = 150.0) -> None:
+    """Until `eha run`'s progress says the ring has stepped `t` s of sim time (more than 1000 t samples are
+    recorded then, however long the start-up took; a bag's size also grows with the start-up's /diagnostics)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(float(m.group(1)) >= t for line in list(proc.err) if (m := PROGRESS.search(line))):
+            return
+        if proc.p.poll() is not None:
+            break
+        time.sleep(0.1)
+    raise AssertionError(f"the run did not reach t = {t} s: {proc.text()}")
+
+
 def run_eha(tmp: Path, *args: str, timeout: float = 150.0) -> tuple[int, str]:
     proc = start_run(tmp, *args)
     rc = proc.wait(timeout)
@@ -164,9 +180,7 @@ def test_signal_to_eha_run_leaves_a_complete_bag(tmp_path: Path, sig: int) -> No
     proc = start_run(tmp_path, "--duration", "30")
     mcap = tmp_path / "additive_sine__ftc_on" / "additive_sine__ftc_on.mcap"
     try:
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline and not (mcap.exists() and mcap.stat().st_size > 300_000):
-            time.sleep(0.1)  # ~0.3 MB: the ring has been stepping for a while
+        wait_for_sim_time(proc, 1.0)
         assert mcap.exists(), proc.text()
         rc = proc.stop(sig, timeout=60.0)
     finally:
@@ -212,9 +226,7 @@ def test_sigkill_of_eha_run_leaves_no_orphans_and_a_recoverable_bag(tmp_path: Pa
     bag = tmp_path / "additive_sine__ftc_on"
     mcap = bag / "additive_sine__ftc_on.mcap"
     try:
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline and not (mcap.exists() and mcap.stat().st_size > 300_000):
-            time.sleep(0.1)
+        wait_for_sim_time(proc, 1.0)
         children = _children(proc.p.pid)
         # The four node processes and the recorder's bag writer (eha_bringup.bag.writer_process): none may
         # outlive the run.

@@ -19,6 +19,7 @@ import pytest
 from eha_bringup.cli import main as eha_main
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
+from eha_bringup.scenario.fused import run_fused
 from eha_bringup.scenario.metrics import compute_metrics
 
 
@@ -66,11 +67,12 @@ def test_a_position_fault_after_a_pressure_fault_is_flagged_and_tolerated(catalo
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # ~2 min on an idle 2-core machine; much longer when the cores are shared
+@pytest.mark.timeout(1800)  # ~20 s on an idle 2-core machine; longer when the cores are shared
 def test_ten_fault_free_runs_raise_no_alarm_and_isolate_nothing(catalogue) -> None:  # type: ignore[no-untyped-def]
     worst = np.zeros(4)
     for seed in range(1, 11):
-        log = run_inprocess(catalogue, "none", duration=30.0, overrides={"plant_sim": {"seed": seed}})
+        # The fused loop: bit-identical to run_inprocess (test_fused_loop, with the bank), ~6x faster.
+        log = run_fused(catalogue, "none", duration=30.0, overrides={"plant_sim": {"seed": seed}})
         m = compute_metrics(log.series())
         assert log.isolated is not None and log.isolation_statistic is not None
         assert not log.flag.any(), f"seed {seed}: false position flag"

@@ -14,8 +14,10 @@ Every subscription made through the guard runs, per message, before the node's c
    the node sees the message, and accepts it only when the tag is the GID of a publisher of the expected node
    on that topic (the first such GID is pinned; another writer of the same name is reported, and takes over only
    when the pinned one left the graph: the node's stamp gate is then reset). An untagged message (a hardware
-   driver, a test peer) is accepted only while every publisher on the topic is the expected node, and never once
-   the expected source has been seen tagging. Everything else is dropped and counted per topic, with the
+   driver, a test peer) is accepted only while every publisher on the topic is the expected node (in the graph,
+   and in number: no subscription of the topic has matched more writers than the expected node has, so a writer
+   whose discovery data has not reached the graph yet cannot slip through), and never once the expected
+   source has been seen tagging. Everything else is dropped and counted per topic, with the
    foreign publishers' node names, on /diagnostics (WARN).
 2. **Stamp discipline** (eha_common.stamp_gate, `stamps.tolerance`): old, too far ahead, off-grid (lockstep)
    or malformed stamps are dropped and counted.
@@ -127,6 +129,7 @@ class _Pin:
     foreign_nodes: set[str] = field(default_factory=set)  # non-expected publishers seen in the graph
     only_expected: bool = False  # every publisher on the topic is the expected node
     queried: float = -1.0
+    subscriptions: list[Any] = field(default_factory=list)  # this node's subscriptions of the topic (`watch`)
 
 
 @dataclass
@@ -185,12 +188,23 @@ class InputGuard:
         if stamped and topic in self._pins:
             on_raw = self.wrap_raw(msg_type, topic, callback, validate)
             sub = self.node.create_subscription(msg_type, topic, on_raw, qos, raw=True)
+            self.watch(topic, sub)
             # An in-process bus (the composed layout, eha_bringup.graph.intra_process) hands message objects
             # from the nodes of its own process, which are trusted: it calls this instead of the raw callback
             # (stamp discipline, validation and the boundary still apply; no writer tag to check).
             sub.local_callback = self._trusted[topic][-1]  # type: ignore[attr-defined]
             return sub
-        return self.node.create_subscription(msg_type, topic, self.wrap(topic, callback, validate, stamped), qos)
+        sub = self.node.create_subscription(msg_type, topic, self.wrap(topic, callback, validate, stamped), qos)
+        if topic in self._pins:
+            self.watch(topic, sub)
+        return sub
+
+    def watch(self, topic: str, subscription: Any) -> None:
+        """Count `subscription`'s matched writers when judging untagged samples on `topic` (module docstring):
+        for a subscription made outside the guard whose samples go through `raw_filter` (the recorder)."""
+        pin = self._pins.get(topic)
+        if pin is not None:
+            pin.subscriptions.append(subscription)
 
     def trust(self, node_name: str) -> None:
         """Tests: take `node_name` as the expected publisher of every pinned topic (a fake peer)."""
@@ -328,11 +342,11 @@ class InputGuard:
 
     def _admit_tag(self, pin: _Pin, tag: str | None) -> bool:
         if tag is None:
-            if not pin.tagging and pin.only_expected:
+            if not pin.tagging and pin.only_expected and self._matched_expected_only(pin):
                 return True
             if not pin.tagging and pin.queried < 0:
                 self._query(pin)
-                if pin.only_expected:
+                if pin.only_expected and self._matched_expected_only(pin):
                     return True
             return self._foreign(pin, None)
         if tag == pin.pinned:
@@ -354,6 +368,13 @@ class InputGuard:
             pin.pinned, pin.tagging = tag, True
             return True
         return self._foreign(pin, tag)
+
+    @staticmethod
+    def _matched_expected_only(pin: _Pin) -> bool:
+        """No subscription of the topic has matched more writers than the graph shows of the expected node (a
+        writer matched before its node's name reached the graph would otherwise pass as the expected one)."""
+        allowed = len(pin.expected_tags)
+        return all(sub.get_publisher_count() <= allowed for sub in pin.subscriptions)
 
     def _query(self, pin: _Pin, force: bool = False) -> None:
         now = time.monotonic()

@@ -242,6 +242,15 @@ SPECS: tuple[ParamSpec, ...] = (
         1e-4,
         10.0,
     ),
+    ParamSpec(
+        "sample_repeat_grace",
+        "double",
+        "wall time after a re-published part of an incomplete sample before its missing parts count as dropouts"
+        " (the re-published sample's other parts may still be on their way)",
+        "s",
+        1e-4,
+        10.0,
+    ),
     ParamSpec("diagnostics_period", "double", "period of /diagnostics (wall clock)", "s", 0.01, 60.0, read_only=True),
     ParamSpec(
         "health.max_covariance_trace",

@@ -17,10 +17,12 @@ Position sensor: its residual is d^s, already decoupled from the plant state by 
 the main observer; it is isolated while the main detector's flag is raised (the seed's rule, unchanged), or
 after `dropout_samples` samples without a usable reading. Pressure sensor s: isolated by bank.decide (GOS
 signature) or after `dropout_samples` samples without a usable reading; then latched until the stream
-restarts. Reconfiguration on isolating pressure sensor s: the main observer and every member take the state
-and covariance of the member blind to s (never corrupted by s) and ignore row s from the next sample on, so
-the position estimate stays valid and the remaining sensors keep being tested (a second pressure fault is
-isolated among the rest; a position fault is still flagged by d^s).
+restarts. Samples of which nothing arrived at all do not count as "without a usable reading": a gap of the
+whole sample (a realtime plant that overran, the transport) is no one sensor's fault. Reconfiguration on
+isolating pressure sensor s: the main observer and every member take the state and covariance of the member
+blind to s (never corrupted by s) and ignore row s from the next sample on, so the position estimate stays
+valid and the remaining sensors keep being tested (a second pressure fault is isolated among the rest; a
+position fault is still flagged by d^s).
 
 `IsolatingObserver` wraps SupervisedObserver + SensorIsolator for the node and the in-process runner: the same
 calls in the same order, so both give the same numbers.
@@ -264,7 +266,7 @@ class SensorIsolator:
                     math.log(lam),
                     1.0 / lam,
                 )
-            self._nodata = np.where(used, 0, self._nodata + 1)
+            self._count_nodata(used, valid)
             found, found_why = bank.decide(
                 self._gp,
                 self._gn,
@@ -291,7 +293,7 @@ class SensorIsolator:
                     self._gv[i, r] / cfg.variance_threshold,
                 )
         else:
-            self._nodata = np.where(observer_usable(observer, y, valid), 0, self._nodata + 1)
+            self._count_nodata(observer_usable(observer, y, valid), valid)
         isolated = self._latched.copy()
         reason[:] = self._latched_reason
         pos_nodata = self._nodata[Y_POS] >= cfg.dropout_samples
@@ -302,6 +304,13 @@ class SensorIsolator:
         residual[Y_POS] = d
         statistic[Y_POS] = abs(d) / kappa if math.isfinite(d) else math.inf
         return IsolationOutput(isolated, reason, residual, statistic, tuple(newly))
+
+    def _count_nodata(self, used: BoolArray, valid: BoolArray) -> None:
+        """Consecutive samples without a usable reading, per sensor. A sample of which nothing arrived at all
+        (a realtime plant that overran, a transport gap: every channel missing at once) is no sensor's fault
+        and leaves the counts as they are; a dropout is one sensor missing while the others report."""
+        if valid.any():
+            self._nodata = np.where(used, 0, self._nodata + 1)
 
     def _isolate(self, observer: Ekbuio, row: int, why: int, k: int) -> None:
         """Latch `row` and reconfigure: main observer and members take the state of the member blind to it."""

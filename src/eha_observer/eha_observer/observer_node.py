@@ -147,7 +147,9 @@ class ObserverNode(Node):
         self.inputs = StreamMonitor(INPUTS, float(values["health.input_timeout"]), start=time.monotonic())
         dt_ns = round(cfg.sample_period * 1e9)
         self._lockstep = values["clock_mode"] == "lockstep"
-        self.sync = SampleAssembler(dt_ns, self._lockstep, float(values["sample_timeout"]))
+        self.sync = SampleAssembler(
+            dt_ns, self._lockstep, float(values["sample_timeout"]), repeat_grace=float(values["sample_repeat_grace"])
+        )
         self._nis = NisWindow(int(values["diagnostics.nis_window"]))
         self._withheld = 0  # estimates published without a position (re-calibrating after a failure)
         self._cache: OrderedDict[int, tuple[JointState, JointState, JointState, Bool]] = OrderedDict()
@@ -196,6 +198,7 @@ class ObserverNode(Node):
         self.detector.set_config(dcfg)
         self.isolator.set_config(IsolationConfig.from_params(values))
         self.sync.timeout = float(values["sample_timeout"])
+        self.sync.repeat_grace = float(values["sample_repeat_grace"])
         self.inputs.timeout = float(values["health.input_timeout"])
         self.destroy_timer(self._poll_timer)
         self._poll_timer = self.create_timer(

@@ -96,12 +96,15 @@ class SyncCounters:
 class SampleAssembler:
     """Stamp matcher of the observer node (module docstring)."""
 
-    def __init__(self, dt_ns: int, lockstep: bool, timeout: float, max_gap: int = 1000) -> None:
+    def __init__(
+        self, dt_ns: int, lockstep: bool, timeout: float, max_gap: int = 1000, repeat_grace: float = REPEAT_GRACE_S
+    ) -> None:
         if dt_ns <= 0:
             raise ValueError(f"dt_ns must be > 0, got {dt_ns}")
         self.dt_ns = int(dt_ns)
         self.lockstep = lockstep
         self.timeout = float(timeout)
+        self.repeat_grace = float(repeat_grace)  # s (wall), parameter sample_repeat_grace
         self.max_gap = int(max_gap)
         self.counters = SyncCounters()
         self._restart()
@@ -244,10 +247,10 @@ class SampleAssembler:
                 self.counters.predict_only += 1
             complete = bool(p.present.all()) and (initialise or not self._applied_seen or n in self._applied)
             has_command = initialise or not self.lockstep or (n - 1) in self._commands
-            # A re-published sample brings all four parts: give its missing part REPEAT_GRACE_S to arrive
-            # (the repeat of a part we hold can come first), so a part lost in transport is repaired by
-            # the plant's re-publish and lockstep stays deterministic.
-            repeat_over = p.repeated and now - p.repeated_wall >= REPEAT_GRACE_S
+            # A re-published sample brings all four parts: give its missing part `repeat_grace` (parameter
+            # sample_repeat_grace) to arrive (the repeat of a part we hold can come first), so a part lost in
+            # transport is repaired by the plant's re-publish and lockstep stays deterministic.
+            repeat_over = p.repeated and now - p.repeated_wall >= self.repeat_grace
             give_up = later or repeat_over or (now - p.first_wall >= self.timeout)
             if not ((complete and has_command) or give_up):
                 return out

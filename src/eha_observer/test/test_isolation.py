@@ -185,6 +185,37 @@ def blind_observer_at(sim, k_iso: int, row: int):  # type: ignore[no-untyped-def
     return ref
 
 
+def _gapped_run(valid):  # type: ignore[no-untyped-def]
+    sim = simulate("sine", 1.5, seed=9, feedback="truth")
+    fdi = IsolatingObserver(SupervisedObserver(make_observer(), FaultDetector()), SensorIsolator())
+    isolated = []
+    for k in range(sim.measured.shape[0]):
+        v = sim.valid[k] & valid[k]
+        _out, res = fdi.process(np.where(v, sim.measured[k], np.nan), v, float(sim.u_prev[k]))
+        assert res is not None
+        isolated.append(res.isolated.copy())
+    return np.array(isolated), fdi
+
+
+def test_a_silent_sensor_is_isolated_but_a_gap_of_the_whole_sample_is_no_sensors_fault() -> None:
+    n, d = 1500, IsolationConfig().dropout_samples
+    # P_rod silent from sample 1000 while the others report: isolated after exactly dropout_samples samples.
+    valid = np.ones((n, 4), dtype=bool)
+    valid[1000:, 3] = False
+    isolated, fdi = _gapped_run(valid)
+    first = int(np.flatnonzero(isolated[:, 3])[0])
+    assert first == 1000 + d - 1, first  # the d-th sample without it
+    assert fdi.last is not None and fdi.last.reason[3] == bank.REASON_NO_DATA
+    assert not np.delete(isolated, 3, axis=1).any()
+    # Every channel missing at once (a realtime plant that overran, a transport gap), for 3 x dropout_samples
+    # samples, twice: the bank keeps predicting, and no sensor is isolated for it.
+    valid = np.ones((n, 4), dtype=bool)
+    valid[600 : 600 + 3 * d] = False
+    valid[900 : 900 + 3 * d] = False
+    isolated, fdi = _gapped_run(valid)
+    assert not isolated.any(), np.argwhere(isolated)[:3]
+
+
 def test_gain_fault_on_head_pressure_is_isolated_by_the_mean_test() -> None:
     _sim, fdi, rows = _isolate_run([GainFault(name="f", sensor="p_head", start=3.0, value=0.5)], seed=8)
     isolated = np.array([r[1] for r in rows])

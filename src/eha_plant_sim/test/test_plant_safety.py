@@ -216,10 +216,13 @@ def test_realtime_command_flood_above_1khz_keeps_the_plant_publishing() -> None:
         before, k0 = len(ctl.truth), plant._sim.k
         kv0 = plant.diagnostics()
 
-        def counted() -> int:  # flood commands seen: re-answers of the held sample, older than it, or (once the
-            kv = plant.diagnostics()  # flood delayed the real answers past the timeout) older than the trip
-            keys = ("commands_repeated", "commands_ignored_stamp", "commands_stale_after_trip")
-            return sum(int(kv[k]) - int(kv0[k]) for k in keys)
+        gate0 = plant.input_guard.gate.dropped(topics.COMMAND)
+
+        def counted() -> int:  # flood commands seen: re-answers of the held sample, older than it (by the plant or,
+            kv = plant.diagnostics()  # once a newer answer came, by its stamp gate as `old`), or (once the flood
+            keys = ("commands_repeated", "commands_ignored_stamp", "commands_stale_after_trip")  # delayed the real
+            gate = plant.input_guard.gate.dropped(topics.COMMAND) - gate0  # answers past the timeout) older than
+            return sum(int(kv[k]) - int(kv0[k]) for k in keys) + gate  # the trip
 
         s = max(ctl.truth)
         sent, publishing_ns = 5000, 0

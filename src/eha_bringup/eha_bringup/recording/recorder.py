@@ -315,6 +315,8 @@ class BagRecorder:
             rec = TopicRecording(topic, msgtype, qos, offered, connection)
             self._recordings[topic] = rec
         rec.subscription = self.node.create_subscription(cls, topic, self._callback(rec), qos, raw=True)
+        if self._guard is not None:
+            self._guard.watch(topic, rec.subscription)
         self.node.get_logger().info(
             f"recording {topic} [{msgtype}] ({qos.reliability.name.lower()}, {qos.durability.name.lower()})"
         )

@@ -122,6 +122,7 @@ _OBSERVER_PARAMS = frozenset(
         "plant_params_file",
         "sample_period",
         "sample_timeout",
+        "sample_repeat_grace",
         "validity.position_max",
         "validity.position_min",
         "validity.pressure_max",

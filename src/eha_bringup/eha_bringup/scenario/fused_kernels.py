@@ -579,8 +579,7 @@ def isolator_step(
             bank.cusum_update(
                 z, zprev, gp, gn, gv, iso_f[IF_MEAN_SHIFT], iso_f[IF_CLIP], iso_f[IF_LOG_LAMBDA], iso_f[IF_INV_LAMBDA]
             )
-        for c in range(NY):
-            nodata[c] = 0 if used[c] else nodata[c] + 1
+        _count_nodata(nodata, used, valid)
         found, _why = bank.decide(
             gp, gn, gv, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], iso_f[IF_CONSISTENCY], rows, latched
         )
@@ -611,13 +610,20 @@ def isolator_step(
             statistic_out[r] = max(gp[i, r] / h_mean, gn[i, r] / h_mean, gv[i, r] / h_var)
     else:
         used, _ = kernels.screen(y, valid, limits)
-        for c in range(NY):
-            nodata[c] = 0 if used[c] else nodata[c] + 1
+        _count_nodata(nodata, used, valid)
     for c in range(NY):
         isolated_out[c] = latched[c]
     if flag or nodata[0] >= dropout:
         isolated_out[0] = True
     statistic_out[0] = abs(d) / iso_f[IF_KAPPA] if math.isfinite(d) else math.inf
+
+
+@njit
+def _count_nodata(nodata: IntArray, used: BoolArray, valid: BoolArray) -> None:
+    """SensorIsolator._count_nodata: a sample of which nothing arrived leaves the counts as they are."""
+    if valid.any():
+        for c in range(NY):
+            nodata[c] = 0 if used[c] else nodata[c] + 1
 
 
 @njit
