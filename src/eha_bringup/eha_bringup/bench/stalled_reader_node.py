@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -16,6 +17,7 @@ from sensor_msgs.msg import JointState
 from eha_common import topics
 
 TOPICS = (topics.TRUTH, topics.COMMAND, topics.ESTIMATE, topics.FAULT_ESTIMATE, topics.FEEDBACK)
+RCLError = _rclpy.RCLError
 KEEP_ALL = QoSProfile(
     history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
 )
@@ -41,6 +43,10 @@ def main() -> int:
                 said = True
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # SIGINT / SIGTERM from the bench: the normal end
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # SIGTERM shut the context down while spin_once built its wait set: the normal end too
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
