@@ -17,6 +17,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool
 
 from eha_bringup.bag import cdr
+from eha_bringup.graph import intra_process
 from eha_bringup.graph.intra_process import IntraProcessBus
 from eha_bringup.recording.recorder import LOCAL_ENCODERS
 from eha_common import testing, topics
@@ -102,6 +103,24 @@ def test_bus_delivers_in_order_without_recursion_and_keeps_outside_readers(ctx) 
     assert stats[topics.POSITION]["sent_dds"] == 5 and stats[topics.COMMAND]["sent_dds"] == 0  # no outside reader
     for n in (a, b, outside):
         n.destroy_node()
+
+
+def test_a_full_tap_backlog_is_handed_over_by_publish(ctx, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
+    # A loop with no time for drain_taps (a realtime loop overrunning every tick): the queue stops at the bound,
+    # each publish beyond it hands the oldest message to the taps, in publication order, none lost.
+    monkeypatch.setattr(intra_process, "MAX_TAP_BACKLOG", 4)
+    a = rclpy.create_node("bus_backlog", context=ctx)
+    pub = a.create_publisher(JointState, topics.POSITION, topics.RELIABLE_QOS)
+    bus = IntraProcessBus()
+    tapped: list[float] = []
+    bus.taps.append(lambda topic, msg, t: tapped.append(msg.position[0]))
+    bus.connect([a])
+    for k in range(10):
+        pub.publish(joint(k, ["piston"], [float(k)], [], []))
+    assert bus.taps_pending() == 4 and bus.taps_forced == 6
+    assert tapped == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    assert bus.drain_taps() and tapped == [float(k) for k in range(10)]
+    a.destroy_node()
 
 
 def test_writer_process_bag_reads_back_with_two_readers(tmp_path: Path) -> None:

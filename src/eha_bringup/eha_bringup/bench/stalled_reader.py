@@ -32,7 +32,7 @@ from typing import Any
 
 MB = 1024 * 1024
 READER_MODULE = "eha_bringup.bench.stalled_reader_node"
-_MATCH_TIMEOUT_S = 60.0  # s (wall): the reader must have matched every writer by then
+RSS_FROM_S = 1.0  # s of run time: growth counts from the first reading after it (a process may still be importing at 0)
 
 
 @dataclass(frozen=True)
@@ -43,9 +43,9 @@ class ReaderRun:
     rate: float  # lockstep: cycles per wall s; realtime: samples published per wall s
     watchdog_trips: int
     samples_published: int
-    rss_growth_mb: float  # largest growth of any node process's RSS over the run
+    rss_growth_mb: float  # largest growth of any node process's RSS over the run (from RSS_FROM_S on)
     rss_samples: int  # fewest RSS readings of any node process
-    rss_growth_mb_by_node: dict[str, float]  # node executable -> RSS growth over the run
+    rss_growth_mb_by_node: dict[str, float]  # node executable -> RSS growth over the run (from RSS_FROM_S on)
     rss_series: dict[str, list[tuple[float, int]]]  # node executable -> (run time s, RSS bytes) readings
 
     def growth_after_mb(self, t: float) -> float:
@@ -181,7 +181,11 @@ def run_with_reader(
         raise CommandError(f"the stalled reader never matched every ring writer within the run ({duration} s)")
     plant = plant_status(bag)
     samples = int(plant.get("samples_published", "0"))
-    by_node = {name: (max(v) - v[0]) / MB for name, v in rss.items() if v}
+    by_node: dict[str, float] = {}
+    for name, readings in series.items():
+        later = [v for when, v in readings if when >= RSS_FROM_S]
+        if later:
+            by_node[name] = (max(later) - later[0]) / MB
     return ReaderRun(
         result=res,
         rate=res.cycles_per_s if mode == "lockstep" else samples / res.wall_time_s,

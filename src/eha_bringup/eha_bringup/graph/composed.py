@@ -180,6 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         loop_summary["loop_wall_s"] = time.monotonic() - t0  # from the start to the last sample answered
         loop_summary["sim_time_s"] = plant.step_index * plant.sample_period_ns / 1e9
         loop_summary["bus"] = bus.stats()
+        loop_summary["taps_forced"] = bus.taps_forced
         done_at = time.monotonic()
         while rclpy.ok() and time.monotonic() - done_at < _GRACE_S:
             bus.drain()

@@ -18,7 +18,10 @@ composed layout (eha_bringup.graph.composed) connects its nodes through this bus
 - `taps` see every published message with its publication time (system clock, ns), off the critical path:
   a publish only queues (topic, msg, time) and `drain_taps` hands them to the taps later, when the loop
   has time (the in-process recorder: eha_bringup.recording; in realtime between the ring's answer and the
-  next deadline, never delaying a tick; at the end of a run everything left is handed over).
+  next deadline, never delaying a tick; at the end of a run everything left is handed over). A loop that has
+  no time left at all (a realtime loop overrunning every tick) would grow that queue without bound: beyond
+  MAX_TAP_BACKLOG queued messages each publish hands the oldest one over at once, so the recording's memory
+  is bounded and the loop pays for the recording it would otherwise postpone (counted: `taps_forced`).
 
 Local delivery is lossless and in order for every QoS (a DDS best-effort/keep-last reader may drop):
 stronger than the contract, never weaker. Messages are shared, not copied: subscribers treat them as
@@ -42,6 +45,7 @@ RCLError = _rclpy.RCLError
 Tap = Callable[[str, Any, int], None]  # (topic, message, publication time in ns of time.time_ns)
 _RECHECK_S = 0.1  # s (wall): how often a publisher re-counts its readers outside the bus
 _SUSPEND_S = 1.0  # s (wall) a topic's outside readers are left out after a refused publish
+MAX_TAP_BACKLOG = 30_000  # messages queued for the taps (~2 s of the ring at 1 kHz, ~100 MB) before publish hands over
 
 
 @dataclass
@@ -75,6 +79,7 @@ class IntraProcessBus:
         self._routes: list[_Route] = []
         self.taps: list[Tap] = []
         self.delivered = 0
+        self.taps_forced = 0  # messages handed to the taps by a publish (backlog over MAX_TAP_BACKLOG)
 
     def connect(self, nodes: Iterable[Node]) -> BusSummary:
         """Serve every subscription of `nodes` that has a publisher among `nodes` through the bus."""
@@ -154,10 +159,19 @@ class IntraProcessBus:
                         )
             if taps:
                 tap_queue.append((topic, msg, clock()))
+                if len(tap_queue) > MAX_TAP_BACKLOG:
+                    self._hand_oldest()
             for cb, with_info in callbacks:
                 queue.append((cb, msg, with_info))
 
         return publish
+
+    def _hand_oldest(self) -> None:
+        """The oldest queued message to the taps now (the backlog is full: module docstring)."""
+        topic, msg, stamp = self._tap_queue.popleft()
+        for tap in self.taps:
+            tap(topic, msg, stamp)
+        self.taps_forced += 1
 
     def pending(self) -> int:
         return len(self._queue)
