@@ -86,7 +86,7 @@ def test_lockstep_run_with_a_stopped_reader_equals_the_inprocess_run(scenario, t
 @pytest.mark.ros
 @pytest.mark.timeout(1800)
 def test_realtime_run_with_a_stopped_reader_keeps_publishing(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    duration = 50.0  # s (wall): > 1.2 RELIABLE_DEPTH samples published from ~250 samples/s on
+    duration = 50.0  # s (wall): more than 1.2 RELIABLE_DEPTH samples published from ~250 samples/s on
     run = run_with_reader(scenario, "ftc_on", tmp_path / "run", mode="realtime", duration=duration, stall=True)
     print(
         json.dumps(
