@@ -9,10 +9,10 @@ without the reader are `eha bench stalled-reader`, docs/performance.md):
 - lockstep: the run completes its full duration, and truth, estimate, d^s, feedback, command and flag are
   bit-identical to the in-process run (a writer that blocked would stall the ring, one that lost or
   reordered a sample for the nodes would change the numbers);
-- realtime: the run completes with every node alive, and the plant published more than 1.2 RELIABLE_DEPTH
-  samples while the reader was stopped: it went on publishing after every writer's history for the reader
-  was full (a publish that blocked would have stopped the plant's loop there). The recorded bag is not
-  judged: the runner's own recorder may fall behind on a loaded machine (`recorder_lost_samples`).
+- realtime: the run completes with every node alive and, once the plant has published more than
+  RELIABLE_DEPTH samples (every writer's history for the reader full), none of its loop's publishes was
+  refused (`publish_failures` 0 in its paced-loop status: a keep-all writer would block on the stopped reader
+  and fail). A machine too starved to fill the histories in 50 s skips this case, saying so.
 
 Memory (no growth without bound) and the rate / watchdog-trip ratios against a run without the reader are
 goals of `eha bench stalled-reader` (docs/security.md, docs/performance.md); this test prints the memory
@@ -99,11 +99,26 @@ def test_realtime_run_with_a_stopped_reader_keeps_publishing(scenario, tmp_path:
         )
     )
     assert run.reader_stopped and run.result.ok
-    if run.samples_published <= 1.2 * topics.RELIABLE_DEPTH:
+    if run.samples_published <= topics.RELIABLE_DEPTH:
         # A starved machine (two busy loops beside the suite: ~110 samples/s) does not fill the histories in
         # 50 s: the realtime case is not exercised then (the lockstep test above covers the full history at
         # any speed). Said, not passed silently.
         pytest.skip(f"only {run.samples_published} samples in {duration} s: the writers' histories did not fill")
-    # The plant's own count (its /diagnostics): it went on publishing well after every writer's history for the
-    # stopped reader was full (a publish that blocked on it would have stopped the plant's loop there).
-    assert run.samples_published > 1.2 * topics.RELIABLE_DEPTH
+    # With the histories full, no publish of the plant's loop was refused (a keep-all writer would block on the
+    # stopped reader, fail after Fast DDS's blocking time and be counted by the paced loop: publish_failures).
+    failures = _loop_publish_failures(tmp_path / "run")
+    assert failures and set(failures) == {0}, failures
+
+
+def _loop_publish_failures(bag: Path) -> list[int]:
+    """`publish_failures` of every 'paced loop: plant_sim' status in the bag (eha_common.paced_loop)."""
+    from rosbags.highlevel import AnyReader
+
+    out: list[int] = []
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == topics.DIAGNOSTICS]
+        for conn, _t, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                if st.name == "paced loop: plant_sim":
+                    out.extend(int(kv.value) for kv in st.values if kv.key == "publish_failures")
+    return out
