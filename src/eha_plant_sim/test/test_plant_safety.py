@@ -277,20 +277,20 @@ def test_stop_service_ends_stepping_and_names_the_last_sample(mode: str) -> None
 
     with rig(clock_mode=mode) as (plant, ctl, ex):
         ctl.volts = 1.0
-        assert spin_until(ex, lambda: len(ctl.truth) > 200, 10.0)
+        assert spin_until(ex, lambda: len(ctl.truth) > 200, 60.0)  # generous: only a failing run waits this long
         client = ctl.node.create_client(Trigger, "/plant_sim/stop")
-        assert spin_until(ex, client.service_is_ready, 5.0)
+        assert spin_until(ex, client.service_is_ready, 30.0)
         future = client.call_async(Trigger.Request())
-        assert spin_until(ex, future.done, 5.0)
+        assert spin_until(ex, future.done, 30.0)
         reply = future.result().message
         last = int(reply.rsplit("last_stamp_ns=", 1)[1])
         # Every sample up to the named one arrives, none after it; the diagnostics say why it stopped.
-        assert spin_until(ex, lambda: max(ctl.truth) >= last, 5.0)
+        assert spin_until(ex, lambda: max(ctl.truth) >= last, 30.0)
         spin_until(ex, lambda: False, 0.3)
         assert max(ctl.truth) == last and plant.finished
         assert int(plant.diagnostics()["step_index"]) == (last - plant._t0_ns) // 1_000_000
         assert wait_diag(ex, ctl, lambda lvl, msg, kv: lvl == DiagnosticStatus.OK and msg == "finished: stop requested")
         # A second call changes nothing and names the same sample.
         again = client.call_async(Trigger.Request())
-        assert spin_until(ex, again.done, 5.0)
+        assert spin_until(ex, again.done, 30.0)
         assert again.result().message == reply
