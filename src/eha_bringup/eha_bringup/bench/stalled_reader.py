@@ -43,21 +43,36 @@ class ReaderRun:
     rate: float  # lockstep: cycles per wall s; realtime: samples published per wall s
     watchdog_trips: int
     samples_published: int
-    rss_growth_mb: float  # largest growth of any node process's RSS over the run (from RSS_FROM_S on)
-    rss_samples: int  # fewest RSS readings of any node process
-    rss_growth_mb_by_node: dict[str, float]  # node executable -> RSS growth over the run (from RSS_FROM_S on)
     rss_series: dict[str, list[tuple[float, int]]]  # node executable -> (run time s, RSS bytes) readings
+    reader_stopped: bool  # the reader had matched every writer and was SIGSTOPped during the run
+
+    def growth_by_node_mb(self, t: float = RSS_FROM_S) -> dict[str, float]:
+        """node executable -> RSS growth (MB) between run time `t` and the end (nodes read after `t`)."""
+        out: dict[str, float] = {}
+        for name, readings in sorted(self.rss_series.items()):
+            later = [v for when, v in readings if when >= t]
+            if later:
+                out[name] = (max(later) - later[0]) / MB
+        return out
 
     def growth_after_mb(self, t: float) -> float:
         """Largest RSS growth of any node process between run time `t` and the end (MB)."""
-        out = 0.0
-        for series in self.rss_series.values():
-            later = [v for when, v in series if when >= t]
-            if later:
-                out = max(out, (max(later) - later[0]) / MB)
-        return out
+        return max(self.growth_by_node_mb(t).values(), default=0.0)
 
-    reader_stopped: bool  # the reader had matched every writer and was SIGSTOPped during the run
+    @property
+    def rss_growth_mb(self) -> float:
+        """Largest growth of any node process's RSS over the run (from RSS_FROM_S on)."""
+        return self.growth_after_mb(RSS_FROM_S)
+
+    @property
+    def rss_growth_mb_by_node(self) -> dict[str, float]:
+        """node executable -> RSS growth over the run (from RSS_FROM_S on), rounded to 0.1 MB."""
+        return {k: round(v, 1) for k, v in self.growth_by_node_mb().items()}
+
+    @property
+    def rss_samples(self) -> int:
+        """Fewest RSS readings of any node process."""
+        return min((len(v) for v in self.rss_series.values()), default=0)
 
 
 def _node_pids(run_name: str) -> dict[str, int]:
@@ -154,7 +169,6 @@ def run_with_reader(
     from eha_bringup.graph.run import run_graph
 
     reader = _Reader() if stall else None
-    rss: dict[str, list[int]] = {}
     series: dict[str, list[tuple[float, int]]] = {}
     stopped = [False]
 
@@ -165,7 +179,6 @@ def run_with_reader(
         for name, pid in _node_pids(bag.name).items():
             value = _rss(pid)
             if value is not None:
-                rss.setdefault(name, []).append(value)
                 series.setdefault(name, []).append((t, value))
         if progress is not None:
             progress(t)
@@ -181,19 +194,11 @@ def run_with_reader(
         raise CommandError(f"the stalled reader never matched every ring writer within the run ({duration} s)")
     plant = plant_status(bag)
     samples = int(plant.get("samples_published", "0"))
-    by_node: dict[str, float] = {}
-    for name, readings in series.items():
-        later = [v for when, v in readings if when >= RSS_FROM_S]
-        if later:
-            by_node[name] = (max(later) - later[0]) / MB
     return ReaderRun(
         result=res,
         rate=res.cycles_per_s if mode == "lockstep" else samples / res.wall_time_s,
         watchdog_trips=int(plant.get("watchdog_trips", "0")),
         samples_published=samples,
-        rss_growth_mb=max(by_node.values(), default=0.0),
-        rss_samples=min((len(v) for v in rss.values()), default=0),
-        rss_growth_mb_by_node={k: round(v, 1) for k, v in sorted(by_node.items())},
         rss_series=series,
         reader_stopped=stopped[0],
     )
