@@ -53,6 +53,7 @@ observer:
     clock_mode: lockstep          #          lockstep (sim time, wait for the command of k-1) | realtime
     sample_repeat_grace: 0.02     # s (wall) after a re-published part before the sample's missing parts count as dropouts
     sample_timeout: 0.3           # s (wall) an incomplete sample waits this long, then missing parts = dropout (> the plant's republish_timeout, so a part lost in transport is re-sent first)
+    lockstep_command_timeout: 5.0 # s (wall) lockstep: a sample waits this long for the command of k-1 (it exists: the plant stepped on it), then the latest earlier one is used
     diagnostics_period: 0.1       # s        /diagnostics at 10 Hz
     diagnostics:
       nis_window: 1000            # samples  moving NIS average on /diagnostics

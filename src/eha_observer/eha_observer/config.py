@@ -251,6 +251,15 @@ SPECS: tuple[ParamSpec, ...] = (
         1e-4,
         10.0,
     ),
+    ParamSpec(
+        "lockstep_command_timeout",
+        "double",
+        "lockstep: wall time a sample waits for the command stamped t_(k-1) (it exists: the plant stepped on it;"
+        " a repeated part or sample_timeout does not end this wait), then the latest earlier one is used",
+        "s",
+        1e-3,
+        60.0,
+    ),
     ParamSpec("diagnostics_period", "double", "period of /diagnostics (wall clock)", "s", 0.01, 60.0, read_only=True),
     ParamSpec(
         "health.max_covariance_trace",

@@ -148,7 +148,11 @@ class ObserverNode(Node):
         dt_ns = round(cfg.sample_period * 1e9)
         self._lockstep = values["clock_mode"] == "lockstep"
         self.sync = SampleAssembler(
-            dt_ns, self._lockstep, float(values["sample_timeout"]), repeat_grace=float(values["sample_repeat_grace"])
+            dt_ns,
+            self._lockstep,
+            float(values["sample_timeout"]),
+            repeat_grace=float(values["sample_repeat_grace"]),
+            command_timeout=float(values["lockstep_command_timeout"]),
         )
         self._nis = NisWindow(int(values["diagnostics.nis_window"]))
         self._withheld = 0  # estimates published without a position (re-calibrating after a failure)
@@ -199,6 +203,7 @@ class ObserverNode(Node):
         self.isolator.set_config(IsolationConfig.from_params(values))
         self.sync.timeout = float(values["sample_timeout"])
         self.sync.repeat_grace = float(values["sample_repeat_grace"])
+        self.sync.command_timeout = float(values["lockstep_command_timeout"])
         self.inputs.timeout = float(values["health.input_timeout"])
         self.destroy_timer(self._poll_timer)
         self._poll_timer = self.create_timer(

@@ -11,7 +11,11 @@ Rules (`poll` / `add_*` return the actions to take, in order):
     a part of a later sample arrives, when a part of sample n arrives a second time (the plant re-published
     it, so what is missing will not come), or when `timeout` wall seconds passed since its first part.
     A sample with no part at all before a later one is a predict-only step.
-  * Lockstep: a command that never arrives is replaced, at give-up, by the last one received (counted).
+  * Lockstep: the command stamped t_{n-1} exists (the plant stepped to n only on it) and comes on a reliable
+    channel, so its wait is not ended by a repeated part or by `timeout`: a sample whose parts are settled
+    waits for it until a part of a later sample arrives or `command_timeout` wall seconds passed since its
+    first part (a lost command repaired late by DDS must not change the answer: lockstep determinism).
+    A command that never arrives is then replaced by the latest one stamped before it (counted).
     Realtime: the plant holds the latest command, so the latest one stamped at or before t_{n-1} is used -
     unless the plant publishes its applied input (`add_applied`, /eha/plant/applied_input stamped t_n: the
     voltage and valve hold it really applied over [t_{n-1}, t_n]). Once one has been seen it is a fifth part
@@ -51,7 +55,7 @@ class Process:
     y: FloatArray  # (4,) [m, Pa, Pa, Pa]
     valid: BoolArray  # (4,)
     voltage: float  # V held over [t_{k-1}, t_k] (0 and unused for an initialising sample)
-    command_missing: bool  # the command of k-1 was not received: `voltage` is the last one known
+    command_missing: bool  # the command of k-1 was not received: `voltage` is the latest earlier one known
     initialise: bool  # first sample of the stream (after start or restart)
     hold: bool = False  # the plant held every valve closed over [t_{k-1}, t_k] (its safe state; realtime)
 
@@ -67,6 +71,7 @@ Action = Process | Republish
 
 
 REPEAT_GRACE_S = 0.02  # s (wall) after a repeated part before the missing parts of a sample count as dropouts
+COMMAND_TIMEOUT_S = 5.0  # s (wall) lockstep: a sample waits this long for the command stamped t_(k-1)
 
 
 @dataclass
@@ -84,7 +89,7 @@ class SyncCounters:
 
     dropouts: int = 0  # sample parts never received (per part)
     predict_only: int = 0  # samples with no part at all
-    commands_missing: int = 0  # lockstep: command of k-1 replaced by the last one known
+    commands_missing: int = 0  # lockstep: command of k-1 replaced by the latest earlier one known
     applied_missing: int = 0  # realtime: the plant's applied input of a sample never came (command used)
     hold_samples: int = 0  # realtime: samples predicted with the valves closed (the plant's safe state)
     duplicates: int = 0  # parts of already processed samples (answered by re-publishing)
@@ -97,7 +102,13 @@ class SampleAssembler:
     """Stamp matcher of the observer node (module docstring)."""
 
     def __init__(
-        self, dt_ns: int, lockstep: bool, timeout: float, max_gap: int = 1000, repeat_grace: float = REPEAT_GRACE_S
+        self,
+        dt_ns: int,
+        lockstep: bool,
+        timeout: float,
+        max_gap: int = 1000,
+        repeat_grace: float = REPEAT_GRACE_S,
+        command_timeout: float = COMMAND_TIMEOUT_S,
     ) -> None:
         if dt_ns <= 0:
             raise ValueError(f"dt_ns must be > 0, got {dt_ns}")
@@ -105,6 +116,7 @@ class SampleAssembler:
         self.lockstep = lockstep
         self.timeout = float(timeout)
         self.repeat_grace = float(repeat_grace)  # s (wall), parameter sample_repeat_grace
+        self.command_timeout = float(command_timeout)  # s (wall), parameter lockstep_command_timeout
         self.max_gap = int(max_gap)
         self.counters = SyncCounters()
         self._restart()
@@ -215,14 +227,16 @@ class SampleAssembler:
         """Voltage over [t_{n-1}, t_n] and whether it had to be substituted."""
         if self.lockstep and (n - 1) in self._commands:
             return self._commands[n - 1], False
+        # Realtime: the plant holds the latest command, the one stamped at or before t_{n-1}. Lockstep (the
+        # command of n-1 lost): that latest earlier one is the best guess too, not a newer one.
+        best = None
+        for idx, volt in self._commands.items():
+            if idx <= n - 1 and (best is None or idx > best[0]):
+                best = (idx, volt)
         if not self.lockstep:
-            best = None
-            for idx, volt in self._commands.items():
-                if idx <= n - 1 and (best is None or idx > best[0]):
-                    best = (idx, volt)
-            if best is not None:
-                return best[1], False
-            return 0.0, True
+            return (best[1], False) if best is not None else (0.0, True)
+        if best is not None:
+            return best[1], True
         return (self._last_voltage if self._last_voltage is not None else 0.0), True
 
     def poll(self, now: float) -> list[Action]:
@@ -251,8 +265,12 @@ class SampleAssembler:
             # sample_repeat_grace) to arrive (the repeat of a part we hold can come first), so a part lost in
             # transport is repaired by the plant's re-publish and lockstep stays deterministic.
             repeat_over = p.repeated and now - p.repeated_wall >= self.repeat_grace
-            give_up = later or repeat_over or (now - p.first_wall >= self.timeout)
-            if not ((complete and has_command) or give_up):
+            waited = now - p.first_wall
+            parts_settled = complete or later or repeat_over or waited >= self.timeout
+            # Lockstep: the command of n-1 exists (the plant stepped on it) and is reliable: only a later sample
+            # (the ring went on without this node) or command_timeout ends its wait (module docstring).
+            command_settled = has_command or later or (not self.lockstep) or waited >= self.command_timeout
+            if not (parts_settled and command_settled):
                 return out
             voltage, hold, missing = (0.0, False, False) if initialise else self._input_for(n)
             if missing and not initialise:

@@ -83,15 +83,43 @@ def test_realtime_uses_the_latest_earlier_command() -> None:
     assert out[0].voltage == 3.0 and not out[0].command_missing
 
 
-def test_lockstep_lost_command_holds_the_last_one() -> None:
-    sa = SampleAssembler(MS, lockstep=True, timeout=0.05)
+def test_lockstep_lost_command_holds_the_last_one_after_the_command_timeout() -> None:
+    sa = SampleAssembler(MS, lockstep=True, timeout=0.05, command_timeout=1.0)
     _all(sa, 0, 0.0)
     sa.add_command(0, 4.0, 0.0)
     _all(sa, 1, 0.0)
     assert _all(sa, 2, 0.0) == []  # command of sample 1 lost
-    out = sa.poll(0.1)
+    # The plant re-publishes the sample (a repeat) and the sample timeout passes: the command of sample 1
+    # exists (the plant stepped on it), so neither ends its wait.
+    assert _all(sa, 2, 0.1) == [] and sa.poll(0.1 + 2 * REPEAT_GRACE_S) == [] and sa.poll(0.99) == []
+    out = sa.poll(1.0)
     assert out[0].k == 2 and out[0].voltage == 4.0 and out[0].command_missing
-    assert sa.counters.commands_missing == 1
+    assert sa.counters.commands_missing == 1 and sa.counters.dropouts == 0
+
+
+def test_lockstep_late_command_after_a_repeat_is_used() -> None:
+    # A reliable command repaired by DDS long after the plant re-published the sample: the exact voltage,
+    # not the last one known (the answer does not depend on wall-clock timing).
+    sa = SampleAssembler(MS, lockstep=True, timeout=0.05)
+    _all(sa, 0, 0.0)
+    sa.add_command(0, 4.0, 0.0)
+    _all(sa, 1, 0.0)
+    assert _all(sa, 2, 0.0) == [] and _all(sa, 2, 0.1) == [] and sa.poll(0.4) == []
+    out = sa.add_command(MS, -2.0, 0.4)
+    assert len(out) == 1 and out[0].k == 2 and out[0].voltage == -2.0 and not out[0].command_missing
+    assert sa.counters.commands_missing == 0
+
+
+def test_lockstep_later_sample_ends_the_command_wait() -> None:
+    sa = SampleAssembler(MS, lockstep=True, timeout=0.05)
+    _all(sa, 0, 0.0)
+    sa.add_command(0, 4.0, 0.0)
+    assert len(_all(sa, 1, 0.0)) == 1
+    assert _all(sa, 2, 0.0) == []  # the command of sample 1 is lost...
+    sa.add_command(2 * MS, 1.5, 0.01)  # ...yet the ring went on (the plant stepped to 3): waiting is pointless
+    out = _all(sa, 3, 0.01)
+    assert [a.k for a in out] == [2, 3] and out[0].command_missing and out[0].voltage == 4.0
+    assert out[1].voltage == 1.5 and not out[1].command_missing and sa.counters.commands_missing == 1
 
 
 def test_duplicates_republish_once_per_timeout() -> None:

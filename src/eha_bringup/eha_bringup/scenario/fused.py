@@ -123,6 +123,7 @@ _OBSERVER_PARAMS = frozenset(
         "sample_period",
         "sample_timeout",
         "sample_repeat_grace",
+        "lockstep_command_timeout",
         "validity.position_max",
         "validity.position_min",
         "validity.pressure_max",
