@@ -111,11 +111,6 @@ class Flood:
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 11 open: under a 1 kHz flood on 2 cores the observer's wall-clock give-ups (sample_sync "
-    "REPEAT_GRACE_S) fire and the run leaves bit-identity; foreign content never gets through (docs/security.md)",
-)
 def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     with Flood(tmp_path / "flood.log") as flood:
         res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep", overrides=PATIENT)

@@ -17,7 +17,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 NS_PER_S = 1_000_000_000
 
 
-def matching_qos(publisher_profiles: Sequence[QoSProfile], depth: int = 1000) -> QoSProfile:
+# Keep-last depth of a recorder's best-effort readings: 10 s of a 1 kHz topic. A best-effort sample the reader's
+# history overwrites is gone (DDS repairs nothing, and Fast DDS reports no loss), so the history is the only
+# buffer of a recorder that a loaded machine leaves seconds behind the loop.
+RECORDING_DEPTH = 10_000
+
+
+def matching_qos(publisher_profiles: Sequence[QoSProfile], depth: int = RECORDING_DEPTH) -> QoSProfile:
     """Keep-last subscriber profile compatible with every publisher profile given."""
     reliable = bool(publisher_profiles) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in publisher_profiles)
     latched = bool(publisher_profiles) and all(

@@ -45,7 +45,7 @@ from rclpy.subscription import Subscription
 from eha_bringup.bag import cdr
 from eha_bringup.bag import writer as bag_writer
 from eha_bringup.bag.message_types import message_class
-from eha_bringup.bag.qos import matching_qos, to_rosbags_qos
+from eha_bringup.bag.qos import RECORDING_DEPTH, matching_qos, to_rosbags_qos
 from eha_bringup.bag.writer_process import WriterProcess
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
 from eha_common.input_guard import InputGuard
@@ -136,7 +136,7 @@ class BagRecorder:
     discovery_period : s between graph scans for new topics
     flush_period : s between chunk flushes (bounds what a SIGKILL loses)
     use_sim_time : stamp messages with ROS time (/clock) instead of system time
-    depth : keep-last depth of the recording subscriptions
+    depth : keep-last depth of the best-effort recording subscriptions (reliable ones read keep-all)
     custom_data : string key/values stored in the bag's metadata (`custom_data`, e.g. the run's scenario)
     local_topics : topic -> (type, offered QoS) recorded from an in-process bus instead of a DDS subscription
         (the composed layout, eha_bringup.graph.intra_process): `local_tap()` returns the bus tap that
@@ -158,7 +158,7 @@ class BagRecorder:
         discovery_period: float = 0.25,
         flush_period: float = 0.5,
         use_sim_time: bool = False,
-        depth: int = 1000,
+        depth: int = RECORDING_DEPTH,
         custom_data: Mapping[str, str] | None = None,
         local_topics: Mapping[str, tuple[str, QoSProfile]] | None = None,
         writer_process: bool = False,
