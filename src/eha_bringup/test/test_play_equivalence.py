@@ -91,8 +91,21 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
         exe.add_node(node)
         exe.add_node(peer)
         try:
+            # --delay: the player sees the node's readers matched before the node's graph cache knows the player's
+            # node name (the discovery info lags the DDS match on a loaded machine); until then the node's input
+            # guard cannot attribute the samples and drops them (docs/security.md), and the node would start later.
             play = eha(
-                "play", str(bag), "--rate", "0.25", "--wait-for-subscribers", "20", "--node-name", PLAYER, env=env
+                "play",
+                str(bag),
+                "--rate",
+                "0.25",
+                "--wait-for-subscribers",
+                "20",
+                "--delay",
+                "1.0",
+                "--node-name",
+                PLAYER,
+                env=env,
             )
             testing.spin_until(exe, lambda: play.p.poll() is not None and len(live) >= len(processed) > 0, 60.0)
             testing.spin_until(exe, lambda: len(live) >= N, 2.0)
@@ -105,6 +118,7 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
     # Whatever the transport lost or reordered: the node's d^s is the EKBUIO core's fed exactly the inputs the
     # node processed (parts present, the voltage it used), on every processed sample, past the fault.
     stamps = [s for s, _ in processed]
+    assert stamps[0] == min(offline), f"the node started at {stamps[0] / NS} s, not at the bag's first sample"
     # A stream restart (a stamp far off the grid: the player re-sent or the node stalled) re-initialises the
     # observer there, with a new calibration: one core run per stretch between (re-)initialisations.
     starts = [i for i, (_, _, _, init) in enumerate(inputs) if init] + [len(inputs)]
