@@ -279,6 +279,10 @@ class ObserverNode(Node):
         self._nis.add(est.nis, est.dof)
         if not out.estimate_usable:
             self._withheld += 1
+        if a.catch_up:  # realtime: a later sample is in already, nothing downstream could use these outputs
+            if iso is not None:
+                self._note_isolated(a.stamp_ns, iso)
+            return
         msgs = self._messages(a.stamp_ns, est, self._flag, out.estimate_usable)
         self._cache[a.stamp_ns] = msgs
         while len(self._cache) > CACHE:
@@ -341,6 +345,7 @@ class ObserverNode(Node):
             "position [m]": f"{est.position:.6g}" if est is not None else "nan",
             "samples_processed": str(self._processed),
             "predict_only_samples": str(c.predict_only),
+            "catch_up_samples": str(c.catch_up),
             "dropped_parts": str(c.dropouts),
             "excluded_nonfinite [x,P1,Ph,Pr]": str(ex.nonfinite.tolist()),
             "excluded_out_of_range [x,P1,Ph,Pr]": str(ex.out_of_range.tolist()),
@@ -430,6 +435,10 @@ class ObserverNode(Node):
         while len(self._iso_cache) > CACHE:
             self._iso_cache.popitem(last=False)
         self._pub_isolation.publish(m)
+        self._note_isolated(stamp_ns, iso)
+
+    def _note_isolated(self, stamp_ns: int, iso: IsolationOutput) -> None:
+        """ISOLATED_SENSORS (latched) and the log when the isolated set changes at sample `stamp_ns`."""
         names = ",".join(iso.names)
         for n in iso.names:
             self._isolated_since.setdefault(n, stamp_ns / 1e9)

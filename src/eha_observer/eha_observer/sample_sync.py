@@ -10,7 +10,8 @@ Rules (`poll` / `add_*` return the actions to take, in order):
   * Waiting ends early - the sample is processed with the parts it has, missing ones are dropouts - when
     a part of a later sample arrives, when a part of sample n arrives a second time (the plant re-published
     it, so what is missing will not come), or when `timeout` wall seconds passed since its first part.
-    A sample with no part at all before a later one is a predict-only step.
+    A sample with no part at all before a later one is a predict-only step; in realtime it is a catch-up
+    step (`Process.catch_up`): the node predicts over it and publishes nothing for it.
   * Lockstep: the command stamped t_{n-1} exists (the plant stepped to n only on it) and comes on a reliable
     channel, so its wait is not ended by a repeated part or by `timeout`: a sample whose parts are settled
     waits for it until a part of a later sample arrives or `command_timeout` wall seconds passed since its
@@ -58,6 +59,7 @@ class Process:
     command_missing: bool  # the command of k-1 was not received: `voltage` is the latest earlier one known
     initialise: bool  # first sample of the stream (after start or restart)
     hold: bool = False  # the plant held every valve closed over [t_{k-1}, t_k] (its safe state; realtime)
+    catch_up: bool = False  # realtime: no part of k came and a later sample is in: predict over k, publish nothing
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,7 @@ class SyncCounters:
 
     dropouts: int = 0  # sample parts never received (per part)
     predict_only: int = 0  # samples with no part at all
+    catch_up: int = 0  # realtime: of those, predicted over without outputs (a later sample was in already)
     commands_missing: int = 0  # lockstep: command of k-1 replaced by the latest earlier one known
     applied_missing: int = 0  # realtime: the plant's applied input of a sample never came (command used)
     hold_samples: int = 0  # realtime: samples predicted with the valves closed (the plant's safe state)
@@ -253,12 +256,17 @@ class SampleAssembler:
                 initialise = False
             p = self._pending.get(n)
             later = any(i > n for i in self._pending)
+            catch_up = False
             if p is None:
                 if not later:
                     return out
-                # Nothing at all of sample n, while later samples arrive: predict over it.
+                # Nothing at all of sample n, while later samples arrive: predict over it. In realtime nothing
+                # downstream can use its outputs any more (no sensor sample has its stamp, a newer one is in):
+                # they are not published, so a late loop catches up instead of spiralling (docs/observer.md).
                 p = _Pending()
                 self.counters.predict_only += 1
+                catch_up = not self.lockstep
+                self.counters.catch_up += int(catch_up)
             complete = bool(p.present.all()) and (initialise or not self._applied_seen or n in self._applied)
             has_command = initialise or not self.lockstep or (n - 1) in self._commands
             # A re-published sample brings all four parts: give its missing part `repeat_grace` (parameter
@@ -288,5 +296,7 @@ class SampleAssembler:
             for old in [i for i in self._applied if i <= n]:
                 del self._applied[old]
             out.append(
-                Process(n, self.stamp_of(n), p.values.copy(), p.present.copy(), voltage, missing, initialise, hold)
+                Process(
+                    n, self.stamp_of(n), p.values.copy(), p.present.copy(), voltage, missing, initialise, hold, catch_up
+                )
             )

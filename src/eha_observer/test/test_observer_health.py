@@ -166,8 +166,9 @@ def test_backwards_stamps_and_a_dropped_burst_then_a_silent_stream(ctx: Any, run
                 assert testing.spin_until(rig.exe, lambda k=k: (k - 1) in rig.node.sync._commands, 5.0)
             rig.sample(t0 + k * MS, run.measured[k])
             assert testing.spin_until(rig.exe, lambda k=k: t0 + k * MS in rig.stamps(), 5.0), k
-        assert rig.stamps() == [t0 + k * MS for k in range(200)]  # the burst was predicted over, in order
-        assert rig.node.sync.counters.predict_only == 20
+        # The burst was predicted over, in order, without outputs (realtime catch-up: sample 120 was in already).
+        assert rig.stamps() == [t0 + k * MS for k in range(200) if not 100 <= k < 120]
+        assert rig.node.sync.counters.predict_only == 20 and rig.node.sync.counters.catch_up == 20
         n = len(rig.estimates)
         rig.sample(t0 + 10 * MS, run.measured[10])  # 190 samples backwards
         rig.sample(t0 + 150 * MS, run.measured[150])  # older than the last one processed, within the cache

@@ -272,7 +272,8 @@ def test_commands_go_through_the_plants_guard(rig: Rig, run: ClosedLoopRun) -> N
 
 def test_realtime_gap_is_predicted_over(run: ClosedLoopRun) -> None:
     # Realtime: wall-clock stamps t0 + k dt, no waiting for commands; sample 30 never arrives and is a
-    # predict-only step once sample 31 is in (published with its own stamp, NIS = NaN).
+    # predict-only step once sample 31 is in: the state advances over it, but nothing is published for it
+    # (a catch-up step: no sensor sample has its stamp and a newer one is in).
     t0 = 1_700_000_000_000_000_000
     with testing.private_context() as ctx:
         rig = Rig(ctx, [Parameter("clock_mode", value="realtime"), Parameter("sample_timeout", value=0.3)])
@@ -290,12 +291,15 @@ def test_realtime_gap_is_predicted_over(run: ClosedLoopRun) -> None:
                     continue
                 rig.send_sample_at(t0 + k * MS, run.measured[k])
                 assert testing.spin_until(rig.exe, lambda k=k: t0 + k * MS in rig.stamps(), 5.0), k
-            assert testing.spin_until(rig.exe, lambda: len(rig.faults) >= 40, 5.0)
+            assert testing.spin_until(rig.exe, lambda: len(rig.faults) >= 39, 5.0)
         finally:
             rig.close()
-    assert rig.stamps() == [t0 + k * MS for k in range(40)]
+    published = [k for k in range(40) if k != 30]
+    assert rig.stamps() == [t0 + k * MS for k in published]
     valid = np.ones((40, 4), dtype=bool)
     valid[30] = False
     core = make_observer().run(run.measured[:40], run.u_prev[:40], valid)
-    np.testing.assert_array_equal([m.position[0] for m in rig.estimates], core.state[:, 1])
-    assert np.isnan(rig.faults[30].position[2]) and rig.node.sync.counters.predict_only == 1
+    np.testing.assert_array_equal([m.position[0] for m in rig.estimates], core.state[published, 1])
+    assert len(rig.faults) == 39 and all(math.isfinite(m.position[2]) for m in rig.faults[1:])  # NIS of updates
+    c = rig.node.sync.counters
+    assert c.predict_only == 1 and c.catch_up == 1

@@ -67,6 +67,8 @@ def test_gap_gives_predict_only_steps() -> None:
     out = _all(sa, 3, 0.0)  # samples 1 and 2 never arrive
     assert [a.k for a in out] == [1, 2, 3]
     assert not out[0].valid.any() and not out[1].valid.any() and out[2].valid.all()
+    # Realtime: a later sample was in already, so the skipped ones are caught up without outputs.
+    assert [a.catch_up for a in out] == [True, True, False] and sa.counters.catch_up == 2
     # Realtime: the latest command stamped at or before t_{k-1}.
     assert [a.voltage for a in out] == [0.0, 1.0, 2.0]
     assert sa.counters.predict_only == 2
@@ -119,6 +121,7 @@ def test_lockstep_later_sample_ends_the_command_wait() -> None:
     sa.add_command(2 * MS, 1.5, 0.01)  # ...yet the ring went on (the plant stepped to 3): waiting is pointless
     out = _all(sa, 3, 0.01)
     assert [a.k for a in out] == [2, 3] and out[0].command_missing and out[0].voltage == 4.0
+    assert not any(a.catch_up for a in out)  # lockstep: every processed sample publishes (the ring needs it)
     assert out[1].voltage == 1.5 and not out[1].command_missing and sa.counters.commands_missing == 1
 
 
