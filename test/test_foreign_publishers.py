@@ -152,3 +152,21 @@ def test_realtime_run_under_a_flood_keeps_the_nodes_and_detects_the_fault(scenar
     assert all(t >= FAULT_AT for t in changes), changes
     assert s.flag[s.t >= FAULT_AT].any(), "the scenario's fault is still detected"
     assert res.foreign_messages.get(topics.COMMAND, 0) > 100
+
+
+@pytest.mark.ros
+def test_realtime_composed_run_under_a_flood_keeps_the_loop_and_detects_the_fault(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # The realtime layout of this machine (docs/performance.md): the ring's subscriptions are served by the
+    # in-process bus (no DDS reader on a ring topic), so a flood reaches none of the nodes' inputs and only costs
+    # CPU; the loop keeps running, nothing forged raises the flag or latches the switch, the fault is found.
+    with Flood(tmp_path / "flood.log") as flood:
+        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="realtime", composed=True)
+        assert flood.p.poll() is None, flood.text()
+    assert res.ok and all(code == 0 for code in res.exit_codes.values()), (res.exit_codes, res.logs)
+    s = read_run(tmp_path / "run").series
+    assert not s.flag[s.t < FAULT_AT].any(), "no forged flag raised the fault flag"
+    t0 = _first_truth_s(tmp_path / "run")
+    log = "\n".join(res.logs.values())
+    changes = [float(x) - t0 for x in re.findall(r"-> estimate at stamp ([\d.]+) s", log)]
+    assert all(t >= FAULT_AT for t in changes), changes
+    assert s.flag[s.t >= FAULT_AT].any(), "the scenario's fault is still detected"

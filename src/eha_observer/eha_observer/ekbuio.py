@@ -254,6 +254,16 @@ class Ekbuio:
 
     def _count(self, reason: npt.NDArray[np.int64]) -> None:
         """Add the exclusion reasons of one or many samples (kernels.screen codes) to the counts."""
+        if reason.ndim == 1:  # one sample, the per-sample path: four ints, no array temporaries
+            ex = self.exclusions
+            for i, code in enumerate(reason.tolist()):
+                if code == kernels.REASON_MISSING:
+                    ex.missing[i] += 1
+                elif code == kernels.REASON_NONFINITE:
+                    ex.nonfinite[i] += 1
+                elif code == kernels.REASON_OUT_OF_RANGE:
+                    ex.out_of_range[i] += 1
+            return
         if not reason.any():
             return
         r = reason.reshape(-1, NY)
