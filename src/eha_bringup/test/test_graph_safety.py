@@ -135,10 +135,14 @@ def test_controller_killed_realtime_plant_stops_the_pump(tmp_path: Path) -> None
     msgs = read_bag(tmp_path / "additive_sine__ftc_on")
     plant = diag_values(msgs[topics.DIAGNOSTICS], "plant_sim")
     # The runner stops the plant at the end (`finished: stop requested`, or `stop_time reached` if a loaded
-    # machine delayed that request past the run's duration); the status before that is the hold.
+    # machine delayed that request past the run's duration); that final status holds the plant's state then:
+    # in the watchdog's safe state. (The 10 Hz reports run on the executor between the paced ticks: a loop that
+    # is behind may publish none in the second between the kill and the stop, so the last report before the
+    # final one need not be the hold; every report made in a hold is an ERROR.)
     assert plant[-1][1].startswith("finished: ") and plant[-1][2]["applied_voltage"] == "0", plant[-1]
-    level, message, kv = [d for d in plant if not d[1].startswith("finished")][-1]
-    assert level == 2 and "safe state" in message, (level, message)
+    kv = plant[-1][2]
+    assert kv["safe_state"].startswith("watchdog: no valid command"), kv["safe_state"]
+    assert all(level == 2 for level, message, _kv in plant if message.startswith("safe state")), plant
     trip_ns = int(kv["watchdog_trip_stamp_ns"])
     t0 = min(stamp(m) for _t, m in msgs[topics.TRUTH])  # realtime: sample 0 is the start request
     trip_t = (trip_ns - t0) / 1e9
