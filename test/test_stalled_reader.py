@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eha_bringup.bench.stalled_reader import run_with_reader
+from eha_bringup.bench.stalled_reader import run_with_reader, status_values
 from eha_bringup.results.report import read_run
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
 from eha_common import topics
+from eha_common.paced_loop import LOOP_STATUS_PREFIX
 from eha_common.testing import random_domain_id
 
 DT = 1e-3
@@ -112,13 +113,5 @@ def test_realtime_run_with_a_stopped_reader_keeps_publishing(scenario, tmp_path:
 
 def _loop_publish_failures(bag: Path) -> list[int]:
     """`publish_failures` of every 'paced loop: plant_sim' status in the bag (eha_common.paced_loop)."""
-    from rosbags.highlevel import AnyReader
-
-    out: list[int] = []
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic == topics.DIAGNOSTICS]
-        for conn, _t, raw in reader.messages(connections=conns):
-            for st in reader.deserialize(raw, conn.msgtype).status:
-                if st.name == "paced loop: plant_sim":
-                    out.extend(int(kv.value) for kv in st.values if kv.key == "publish_failures")
-    return out
+    statuses = status_values(bag, f"{LOOP_STATUS_PREFIX}plant_sim")
+    return [int(kv["publish_failures"]) for kv in statuses if "publish_failures" in kv]

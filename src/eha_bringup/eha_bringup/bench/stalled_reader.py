@@ -102,22 +102,26 @@ def _rss(pid: int) -> int | None:
     return None
 
 
-def plant_status(bag: Path) -> dict[str, str]:
-    """The plant's last /diagnostics values before it finished (from the bag)."""
+def status_values(bag: Path, prefix: str) -> list[dict[str, str]]:
+    """Key/values of every /diagnostics status in the bag whose name starts with `prefix`, in bag order."""
     from rosbags.highlevel import AnyReader
 
     from eha_common import topics
 
-    last: dict[str, str] = {}
+    out: list[dict[str, str]] = []
     with AnyReader([bag]) as reader:
         conns = [c for c in reader.connections if c.topic == topics.DIAGNOSTICS]
         for conn, _t, raw in reader.messages(connections=conns):
             for st in reader.deserialize(raw, conn.msgtype).status:
-                if st.name.startswith("plant_sim:"):
-                    kv = {k.key: k.value for k in st.values}
-                    if kv.get("finished") != "true":
-                        last = kv
-    return last
+                if st.name.startswith(prefix):
+                    out.append({k.key: k.value for k in st.values})
+    return out
+
+
+def plant_status(bag: Path) -> dict[str, str]:
+    """The plant's last /diagnostics values before it finished (from the bag)."""
+    running = [kv for kv in status_values(bag, "plant_sim:") if kv.get("finished") != "true"]
+    return running[-1] if running else {}
 
 
 class _Reader:
