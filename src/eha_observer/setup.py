@@ -9,7 +9,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        # config/observer.yaml is installed with the other defaults by eha_plant_sim (config_dir()).
+        # config/observer.yaml is installed with the other defaults by eha_common (config_dir()).
     ],
     install_requires=["setuptools"],
     zip_safe=False,
