@@ -111,12 +111,6 @@ class Flood:
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 11 open: the switch's best-effort sensor reader keeps the last 5 samples (SENSOR_QOS), and a "
-    "1 kHz flood on the same topic can overwrite the real sample and its re-publishes: once in ~6 runs the switch "
-    "gave up on a sensor sample (sensor_missing 1) and the run left bit-identity; foreign content never gets through",
-)
 def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     with Flood(tmp_path / "flood.log") as flood:
         res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep", overrides=PATIENT)

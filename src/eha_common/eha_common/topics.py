@@ -52,6 +52,17 @@ PUMP_MOTOR = "pump_motor"
 APPLIED_NAMES = (PUMP_MOTOR, VALVE_HOLD)
 
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data  # best effort, keep last 5, volatile
+# The ring nodes' readers of best-effort inputs (sensors, applied input): best effort like the writers (so any
+# writer matches), but deep. A best-effort reader's history is its only buffer: a burst of other traffic on the
+# topic (a foreign publisher, dropped by the input guard only once taken) or a node briefly descheduled must
+# outrun it by SENSOR_READER_DEPTH samples (1 s at 1 kHz) before a real sample is overwritten, unrepaired.
+SENSOR_READER_DEPTH = 1000
+SENSOR_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=SENSOR_READER_DEPTH,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 # Keep last, deep: the writer holds the last RELIABLE_DEPTH samples (10 s at 1 kHz) until every reader has
 # acknowledged them, so a slow reader (the recorder on a loaded machine) loses nothing, while a reader that
 # stops reading altogether (a SIGSTOPped tool) costs at most that many samples of memory and never blocks

@@ -31,7 +31,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -58,10 +57,6 @@ _LEVEL_ERROR = DiagnosticStatus.ERROR
 
 Output = tuple[JointState | None, Selection]
 INPUT_TOPICS = (topics.POSITION, topics.ESTIMATE, topics.FAULT_ESTIMATE)
-# Best effort like the sensor writer, but deep (as the observer's): a burst of other traffic on the topic (a
-# foreign publisher, dropped by the input guard) must not overwrite the plant's samples in a 5-deep queue;
-# lost sensor samples count as sensor-fault evidence and would move the switch to the estimate.
-SENSOR_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -107,7 +102,7 @@ class FtcSwitchNode(Node):
         self._feedback_pub = guard.create_publisher(JointState, topics.FEEDBACK, topics.RELIABLE_QOS)
         self._source_pub = guard.create_publisher(String, topics.FEEDBACK_SOURCE, topics.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        guard.subscribe(JointState, topics.POSITION, self._on_sensor, SENSOR_SUB_QOS)
+        guard.subscribe(JointState, topics.POSITION, self._on_sensor, topics.SENSOR_READER_QOS)
         guard.subscribe(JointState, topics.ESTIMATE, self._on_estimate, OBSERVER_QOS)
         guard.subscribe(JointState, topics.FAULT_ESTIMATE, self._on_fault, OBSERVER_QOS)
         self.create_service(Trigger, "~/reset_latch", self._on_reset)

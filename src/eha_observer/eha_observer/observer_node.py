@@ -35,7 +35,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from scipy.stats import chi2
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool, String
@@ -56,7 +55,6 @@ from eha_observer.sample_sync import CACHE, Process, Republish, SampleAssembler
 from eha_observer.supervisor import SupervisedObserver
 
 _NS = 1_000_000_000
-SENSOR_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 PRESSURE_NAMES = ("p1", "p_head", "p_rod")
 FAULT_NAMES = ("sensor_fault", "fault_flag", "nis")
 HARDWARE_ID = "eha_observer"
@@ -174,11 +172,11 @@ class ObserverNode(Node):
         self._pub_fault = guard.create_publisher(JointState, topics.FAULT_ESTIMATE, topics.RELIABLE_QOS)
         self._pub_flag = guard.create_publisher(Bool, topics.FAULT_FLAG, topics.LATCHED_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
-        guard.subscribe(JointState, topics.POSITION, self._on_position, SENSOR_SUB_QOS)
+        guard.subscribe(JointState, topics.POSITION, self._on_position, topics.SENSOR_READER_QOS)
         for ch, name in enumerate(topics.PRESSURES, start=1):
-            guard.subscribe(FluidPressure, name, functools.partial(self._on_pressure, ch), SENSOR_SUB_QOS)
+            guard.subscribe(FluidPressure, name, functools.partial(self._on_pressure, ch), topics.SENSOR_READER_QOS)
         guard.subscribe(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
-        guard.subscribe(JointState, topics.APPLIED_INPUT, self._on_applied, SENSOR_SUB_QOS)
+        guard.subscribe(JointState, topics.APPLIED_INPUT, self._on_applied, topics.SENSOR_READER_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._poll_timer = self.create_timer(self._poll_period(), guard.protect("poll", self._on_poll), clock=steady)
         self.create_timer(float(values["diagnostics_period"]), self._publish_diagnostics, clock=steady)
