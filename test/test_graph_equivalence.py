@@ -4,12 +4,14 @@ run of the same cores with the same seed, to 1e-9 (in fact bit for bit: messages
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from eha_bringup.cli import main as eha_main
 from eha_bringup.graph.launcher import EXECUTABLES, NodeProcess
 from eha_bringup.graph.run import run_graph
 from eha_bringup.results.report import read_run
@@ -24,6 +26,7 @@ scenario:
   seed: 11
   variants:
     ftc_on: {ftc_switch: {enabled: true}}
+    ftc_off: {ftc_switch: {enabled: false}}
 plant_sim:
   ros__parameters:
     faults:
@@ -94,3 +97,33 @@ def test_lockstep_graph_equals_inprocess(
     np.testing.assert_array_equal(graph.flag, ref.flag)
     # The fault really happened and was flagged within the run.
     assert ref.flag[ref.t >= 2.6].any() and not ref.flag[ref.t < 2.6].any()
+
+
+@pytest.mark.ros
+def test_parallel_runs_on_their_own_domains_equal_the_inprocess_runs(
+    scenario, tmp_path: Path, private_domain, capsys: pytest.CaptureFixture[str]
+) -> None:  # type: ignore[no-untyped-def]
+    """`eha run --jobs 2`: both variants at once, each composed graph in its own worker process on its own ROS
+    domain (the environment's and the next), each bag bit-identical to its in-process run: a run's numbers
+    do not depend on the other graph running beside it."""
+    bags = tmp_path / "bags"
+    code = eha_main(["run", str(scenario.path), "--composed", "--jobs", "2", "--bags", str(bags), "--no-report"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert f"2 runs, 2 at a time on ROS domains {private_domain}..{int(private_domain) + 1}" in out.err
+    rows = json.loads(out.out.strip().splitlines()[-1])
+    assert [r["run"] for r in rows] == [scenario.run_name("ftc_on"), scenario.run_name("ftc_off")]
+    assert sorted(r["domain_id"] for r in rows) == [int(private_domain), int(private_domain) + 1]
+    for row in rows:
+        assert row["ok"] and row["sim_time_s"] == pytest.approx(3.5), row
+        variant = row["run"].rpartition("__")[2]
+        graph = read_run(Path(row["bag"])).series
+        ref = run_inprocess(scenario, variant).series()
+        np.testing.assert_array_equal(graph.t, ref.t)
+        for field in ("position", "estimate", "fault_estimate", "command", "feedback"):
+            g, r = getattr(graph, field), getattr(ref, field)
+            assert np.array_equal(np.isnan(g), np.isnan(r)), (variant, field)
+            assert np.nanmax(np.abs(g - r)) == 0.0, (variant, field)
+    # The two variants really differ (FTC off keeps the faulty sensor in the loop): neither bag is the other's.
+    a, b = (read_run(Path(r["bag"])).series for r in rows)
+    assert np.nanmax(np.abs(a.position - b.position)) > 1e-3

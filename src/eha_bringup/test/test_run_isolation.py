@@ -1,10 +1,13 @@
-"""`eha run` isolation and fault-injection options: localhost discovery by default, a valid domain id."""
+"""`eha run` isolation and fault-injection options: localhost discovery by default, a valid domain id, one
+domain per parallel run."""
 
 from __future__ import annotations
 
+import argparse
+
 import pytest
 
-from eha_bringup.commands.run import parse_kill_at
+from eha_bringup.commands.run import graph_jobs, parse_kill_at
 from eha_bringup.errors import CommandError
 from eha_bringup.graph.run import graph_env
 
@@ -36,3 +39,34 @@ def test_kill_at_option() -> None:
     ):
         with pytest.raises(CommandError, match=match):
             parse_kill_at([bad])
+
+
+def _args(mode: str = "lockstep", jobs: int | None = None, domain_id: int | None = None) -> argparse.Namespace:
+    return argparse.Namespace(mode=mode, jobs=jobs, domain_id=domain_id)
+
+
+def test_parallel_runs_default_to_the_cpus_in_lockstep_and_one_in_realtime(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("os.sched_getaffinity", lambda _pid: {0, 1, 2})
+    monkeypatch.delenv("ROS_DOMAIN_ID", raising=False)
+    assert graph_jobs(_args(), runs=9) == 3
+    assert graph_jobs(_args(), runs=2) == 2  # never more workers than runs
+    assert graph_jobs(_args("realtime"), runs=9) == 1  # parallel realtime loops would take each other's CPU
+    assert graph_jobs(_args("realtime", jobs=2), runs=9) == 2  # asked for: given
+    assert graph_jobs(_args(jobs=1), runs=9) == 1
+
+
+@pytest.mark.parametrize(
+    ("jobs", "domain_id", "env", "match"),
+    [
+        (0, None, "", "--jobs must be >= 1"),
+        (3, 231, "", r"domains 231\.\.233, past 232"),
+        (2, None, "232", r"domains 232\.\.233"),
+        (2, None, "x1", "not an integer"),
+    ],
+)
+def test_bad_parallel_runs_are_refused(
+    monkeypatch: pytest.MonkeyPatch, jobs: int, domain_id: int | None, env: str, match: str
+) -> None:
+    monkeypatch.setenv("ROS_DOMAIN_ID", env)
+    with pytest.raises(CommandError, match=match):
+        graph_jobs(_args(jobs=jobs, domain_id=domain_id), runs=9)

@@ -61,9 +61,7 @@ def main(args: argparse.Namespace) -> int:
     started = time.monotonic()
     how = "in-process (no ROS)" if args.no_ros else f"{args.mode}, {'composed' if args.composed else '4 processes'}"
     print(f"eha experiments: {len(scenarios)} scenarios, {how}", file=sys.stderr)
-    run_rows: list[dict[str, Any]] = []
-    for scen in scenarios:
-        run_rows += run_variants(args, scen)
+    run_rows: list[dict[str, Any]] = run_variants(args, scenarios)
     if args.no_ros:
         metrics = {r["run"].removesuffix(args.tag) if args.tag else r["run"]: r for r in run_rows}
         figures: dict[str, str] = {}

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from eha_bringup.errors import CommandError
 from eha_common.schema import _Loader
 
 DEFAULT_BAGS = Path("bags")
+MAX_DOMAIN_ID = 232  # the largest ROS_DOMAIN_ID (DDS port mapping)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -79,6 +81,14 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         "unless ROS_AUTOMATIC_DISCOVERY_RANGE is set (docs/security.md)",
     )
     p.add_argument(
+        "--jobs",
+        type=int,
+        metavar="N",
+        help="graph runs at once, each on its own ROS domain (the domain id, +1, ...: docs/performance.md); "
+        "default: lockstep as many as the CPUs this process may use (a lockstep run's numbers do not depend on "
+        "timing), realtime 1 (parallel runs would take each other's CPU)",
+    )
+    p.add_argument(
         "--kill-at",
         action="append",
         default=[],
@@ -109,25 +119,112 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=main)
 
 
-def run_variants(args: argparse.Namespace, scenario_name: str) -> list[dict[str, Any]]:
-    """Run the selected variants of one scenario; returns one summary row per run."""
+def run_variants(args: argparse.Namespace, scenario_names: Sequence[str]) -> list[dict[str, Any]]:
+    """Run the selected variants of each scenario; returns one summary row per run, in the scenarios' order.
+
+    Graph runs go `--jobs` at a time (`graph_jobs`), each in its own worker process on its own ROS domain; every
+    bag name is checked before the first run starts, so a clash ends the command before anything is recorded.
+    """
     from eha_bringup.scenario.definition import load_scenario
 
-    scenario = load_scenario(scenario_name)
-    variants = args.variant or scenario.variant_names()
     overrides = parse_overrides(args.overrides)
     if args.seed is not None:
         overrides.setdefault("plant_sim", {})["seed"] = args.seed
     if getattr(args, "fused", False) and not args.no_ros:
         raise CommandError("--fused is the compiled in-process loop: use it with --no-ros")
-    rows = []
-    for variant in variants:
-        name = scenario.run_name(variant) + args.tag
-        if args.no_ros:
-            rows.append(_run_inprocess(scenario, variant, name, args, overrides))
-        else:
-            rows.append(_run_graph(scenario, variant, name, args, overrides))
-    return rows
+    runs = []
+    for scenario_name in scenario_names:
+        scenario = load_scenario(scenario_name)
+        for variant in args.variant or scenario.variant_names():
+            runs.append((scenario, variant, scenario.run_name(variant) + args.tag))
+    if args.no_ros:
+        return [_run_inprocess(scenario, variant, name, args, overrides) for scenario, variant, name in runs]
+    for _scenario, _variant, name in runs:
+        if (args.bags / name).exists():
+            raise CommandError(
+                f"bag {args.bags / name} exists already (recorded runs are never overwritten); use --tag or --bags"
+            )
+    jobs = graph_jobs(args, len(runs))
+    if jobs == 1:
+        return [_run_graph(scenario, variant, name, args, overrides) for scenario, variant, name in runs]
+    return _run_graph_parallel(runs, args, overrides, jobs)
+
+
+def graph_jobs(args: argparse.Namespace, runs: int) -> int:
+    """How many graph runs go at once: `--jobs`, else the usable CPUs in lockstep and 1 in realtime; at most
+    `runs`. CommandError when the domains base .. base + jobs - 1 leave the ROS range (0..232)."""
+    jobs = getattr(args, "jobs", None)
+    if jobs is not None and jobs < 1:
+        raise CommandError(f"--jobs must be >= 1, got {jobs}")
+    if jobs is None:
+        from eha_bringup.campaign.execute import default_workers
+
+        jobs = default_workers() if args.mode == "lockstep" else 1
+    jobs = max(1, min(jobs, runs))
+    base = _base_domain(args)
+    if jobs > 1 and base + jobs - 1 > MAX_DOMAIN_ID:
+        raise CommandError(
+            f"--jobs {jobs} runs on ROS domains {base}..{base + jobs - 1}, past {MAX_DOMAIN_ID}: "
+            "choose a smaller --domain-id or fewer --jobs"
+        )
+    return jobs
+
+
+def _base_domain(args: argparse.Namespace) -> int:
+    if getattr(args, "domain_id", None) is not None:
+        return int(args.domain_id)
+    raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not raw:
+        return 0
+    try:
+        return int(raw)
+    except ValueError:
+        raise CommandError(f"ROS_DOMAIN_ID={raw!r} is not an integer") from None
+
+
+def _run_graph_parallel(
+    runs: list[tuple[Any, str, str]], args: argparse.Namespace, overrides: Mapping, jobs: int
+) -> list[dict[str, Any]]:
+    """`_run_graph` for each run, `jobs` worker processes at a time, each run on a domain of base .. base + jobs - 1.
+
+    A slot's domain is free again only when its run has ended, so two live graphs never share a domain (they
+    would pin each other out as foreign publishers, docs/security.md). Ctrl-C reaches every run (one process
+    group): each closes its bag as it would alone; the rows of all runs that ended are returned.
+    """
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+
+    base = _base_domain(args)
+    free = list(range(base, base + jobs))
+    print(f"  {len(runs)} runs, {jobs} at a time on ROS domains {base}..{base + jobs - 1}", file=sys.stderr)
+    rows: dict[int, dict[str, Any]] = {}
+    pending = list(enumerate(runs))
+    running: dict[Future[dict[str, Any]], tuple[int, int]] = {}  # future -> (run index, domain)
+    # spawn: a fresh interpreter per worker (no forked rclpy or DDS state of this process).
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        while pending or running:
+            while pending and free:
+                i, (scenario, variant, name) = pending.pop(0)
+                domain = free.pop(0)
+                job_args = argparse.Namespace(**{**vars(args), "domain_id": domain, "func": None})
+                running[pool.submit(_graph_job, scenario, variant, name, job_args, overrides, True)] = (i, domain)
+            try:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+            except KeyboardInterrupt:
+                pending.clear()  # every running graph got the same SIGINT: let them close their bags
+                continue
+            for fut in done:
+                i, domain = running.pop(fut)
+                free.append(domain)
+                rows[i] = fut.result()
+    return [rows[i] for i in sorted(rows)]
+
+
+def _graph_job(
+    scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping, labelled: bool
+) -> dict[str, Any]:
+    """One graph run in a worker process of `_run_graph_parallel` (progress lines carry the run's name)."""
+    return _run_graph(scenario, variant, name, args, overrides, labelled=labelled)
 
 
 def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
@@ -153,10 +250,11 @@ class RunProgress:
     On a terminal one line rewritten every second; otherwise (a log, CI) one line every `every_s` wall seconds.
     """
 
-    def __init__(self, total_s: float, tty: bool, every_s: float = 10.0) -> None:
+    def __init__(self, total_s: float, tty: bool, every_s: float = 10.0, label: str = "") -> None:
         self.total = total_s
         self.tty = tty
         self.every = every_s
+        self.label = f"{label}: " if label else ""
         self._first: tuple[float, float] | None = None
         self._last_line = 0.0
         self._printed = False
@@ -168,7 +266,7 @@ class RunProgress:
         w0, t0 = self._first or (now, t)
         rate = (t - t0) / (now - w0) if now > w0 else 0.0  # sim (or run) s per wall s
         eta = f"{(self.total - t) / rate:5.0f} s" if rate > 0 else "    ?"
-        line = f"    t = {t:6.2f} / {self.total:g} s, {rate * 1000:6.0f} cycles/s, ETA {eta}"
+        line = f"    {self.label}t = {t:6.2f} / {self.total:g} s, {rate * 1000:6.0f} cycles/s, ETA {eta}"
         if self.tty:
             print("\r" + line, end="", file=sys.stderr, flush=True)
             self._printed = True
@@ -181,7 +279,10 @@ class RunProgress:
             print("", file=sys.stderr)
 
 
-def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
+def _run_graph(
+    scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping, labelled: bool = False
+) -> dict:
+    """One graph run; `labelled`: progress as lines naming the run (runs in parallel share the terminal)."""
     from eha_bringup.graph.run import run_graph
 
     bag = args.bags / name
@@ -189,10 +290,11 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
         raise CommandError(f"bag {bag} exists already (recorded runs are never overwritten); use --tag or --bags")
     args.bags.mkdir(parents=True, exist_ok=True)
     label = "composed" if args.composed else "4 processes"
-    print(f"  {name}: {args.mode}, {label} -> {bag}", file=sys.stderr)
+    domain = f", domain {args.domain_id}" if labelled else ""
+    print(f"  {name}: {args.mode}, {label}{domain} -> {bag}", file=sys.stderr)
 
     total = float(args.duration if args.duration is not None else scenario.duration)
-    progress = RunProgress(total, tty=sys.stderr.isatty())
+    progress = RunProgress(total, tty=sys.stderr.isatty() and not labelled, label=name if labelled else "")
 
     extra: dict[str, Any] = {}
     kills = parse_kill_at(getattr(args, "kill_at", None) or [])
@@ -221,6 +323,7 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
         "bag": str(bag),
         "mode": args.mode,
         "composed": args.composed,
+        "domain_id": _base_domain(args),
         "ok": res.ok,
         "sim_time_s": round(res.sim_time_s, 6),
         "wall_time_s": round(res.wall_time_s, 3),
@@ -242,7 +345,7 @@ def _run_graph(scenario: Any, variant: str, name: str, args: argparse.Namespace,
 
 
 def main(args: argparse.Namespace) -> int:
-    rows = run_variants(args, args.scenario)
+    rows = run_variants(args, [args.scenario])
     if not args.no_report and not args.no_ros:
         from eha_bringup.results.report import report_runs
 
