@@ -134,8 +134,9 @@ def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path:
 @pytest.mark.ros
 @pytest.mark.xfail(
     strict=False,
-    reason="issue 10/11 open: the realtime 4-process graph does not keep 1 kHz on 2 cores (docs/performance.md); "
-    "flooded, the observer may not finish its start-up before the fault",
+    reason="issue 10 open: the realtime 4-process graph does not keep 1 kHz on 2 cores (docs/performance.md; its "
+    "minimal ring misses most deadlines); flooded, the observer may not finish its start-up before the fault. The "
+    "realtime flood on this machine's realtime layout is the composed test below",
 )
 def test_realtime_run_under_a_flood_keeps_the_nodes_and_detects_the_fault(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     with Flood(tmp_path / "flood.log") as flood:
