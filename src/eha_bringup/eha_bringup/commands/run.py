@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -17,7 +16,6 @@ from eha_bringup.errors import CommandError
 from eha_common.schema import _Loader
 
 DEFAULT_BAGS = Path("bags")
-MAX_DOMAIN_ID = 232  # the largest ROS_DOMAIN_ID (DDS port mapping)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -161,6 +159,8 @@ def graph_jobs(args: argparse.Namespace, runs: int) -> int:
 
         jobs = default_workers() if args.mode == "lockstep" else 1
     jobs = max(1, min(jobs, runs))
+    from eha_bringup.graph.run import MAX_DOMAIN_ID
+
     base = _base_domain(args)
     if jobs > 1 and base + jobs - 1 > MAX_DOMAIN_ID:
         raise CommandError(
@@ -171,15 +171,10 @@ def graph_jobs(args: argparse.Namespace, runs: int) -> int:
 
 
 def _base_domain(args: argparse.Namespace) -> int:
-    if getattr(args, "domain_id", None) is not None:
-        return int(args.domain_id)
-    raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
-    if not raw:
-        return 0
-    try:
-        return int(raw)
-    except ValueError:
-        raise CommandError(f"ROS_DOMAIN_ID={raw!r} is not an integer") from None
+    """The graph's domain id: `--domain-id`, else the environment's, else 0 (checked by `graph_env`)."""
+    from eha_bringup.graph.run import graph_env
+
+    return int(graph_env(getattr(args, "domain_id", None))["ROS_DOMAIN_ID"])
 
 
 def _run_graph_parallel(
@@ -207,7 +202,7 @@ def _run_graph_parallel(
                 i, (scenario, variant, name) = pending.pop(0)
                 domain = free.pop(0)
                 job_args = argparse.Namespace(**{**vars(args), "domain_id": domain, "func": None})
-                running[pool.submit(_graph_job, scenario, variant, name, job_args, overrides, True)] = (i, domain)
+                running[pool.submit(_run_graph, scenario, variant, name, job_args, overrides, True)] = (i, domain)
             try:
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
             except KeyboardInterrupt:
@@ -218,13 +213,6 @@ def _run_graph_parallel(
                 free.append(domain)
                 rows[i] = fut.result()
     return [rows[i] for i in sorted(rows)]
-
-
-def _graph_job(
-    scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping, labelled: bool
-) -> dict[str, Any]:
-    """One graph run in a worker process of `_run_graph_parallel` (progress lines carry the run's name)."""
-    return _run_graph(scenario, variant, name, args, overrides, labelled=labelled)
 
 
 def _run_inprocess(scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping) -> dict:
@@ -282,12 +270,11 @@ class RunProgress:
 def _run_graph(
     scenario: Any, variant: str, name: str, args: argparse.Namespace, overrides: Mapping, labelled: bool = False
 ) -> dict:
-    """One graph run; `labelled`: progress as lines naming the run (runs in parallel share the terminal)."""
+    """One graph run (in a worker process of `_run_graph_parallel` too); `labelled`: progress as lines naming the
+    run and its domain (runs in parallel share the terminal)."""
     from eha_bringup.graph.run import run_graph
 
-    bag = args.bags / name
-    if bag.exists():
-        raise CommandError(f"bag {bag} exists already (recorded runs are never overwritten); use --tag or --bags")
+    bag = args.bags / name  # checked free by run_variants before the first run
     args.bags.mkdir(parents=True, exist_ok=True)
     label = "composed" if args.composed else "4 processes"
     domain = f", domain {args.domain_id}" if labelled else ""

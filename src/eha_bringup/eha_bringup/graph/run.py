@@ -136,6 +136,7 @@ def apply_dds_profile() -> None:
 
 
 AFTER_DEATH_S = 2.0  # s (wall) the surviving nodes keep running after a node died
+MAX_DOMAIN_ID = 232  # the largest ROS_DOMAIN_ID ROS 2 allows
 
 
 def graph_env(domain_id: int | None = None, base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -154,9 +155,9 @@ def graph_env(domain_id: int | None = None, base: Mapping[str, str] | None = Non
     try:
         domain = int(raw)
     except ValueError:
-        raise CommandError(f"ROS_DOMAIN_ID = {raw!r} is not an integer (0..232)") from None
-    if not 0 <= domain <= 232:
-        raise CommandError(f"ROS domain id {domain} is outside 0..232")
+        raise CommandError(f"ROS_DOMAIN_ID = {raw!r} is not an integer (0..{MAX_DOMAIN_ID})") from None
+    if not 0 <= domain <= MAX_DOMAIN_ID:
+        raise CommandError(f"ROS domain id {domain} is outside 0..{MAX_DOMAIN_ID}")
     env["ROS_DOMAIN_ID"] = str(domain)
     return env
 
