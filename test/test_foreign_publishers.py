@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from eha_bringup.graph.run import run_graph
+from eha_bringup.graph.testing import PATIENT_LOCKSTEP
 from eha_bringup.results.report import read_run
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
@@ -44,14 +45,9 @@ controller:
   ros__parameters:
     reference: {{type: sine}}
 """
-# The flood costs every receiver CPU (one guard check per foreign sample) on 2 shared cores: the ring's
-# wall-clock give-ups (observer: a sample incomplete for sample_timeout; switch: a sensor sample missing for
-# sensor_grace) would then fire although nothing is lost, and change the lockstep result for a reason that is
-# not the flood's content. The plant re-publishes a lost sample after republish_timeout (0.1 s) anyway.
-PATIENT = {
-    "observer": {"sample_timeout": 10.0, "sample_repeat_grace": 1.0},
-    "ftc_switch": {"sensor_grace": 1.0, "lockstep_timeout": 60.0},
-}
+# The flood costs every receiver CPU (one guard check per foreign sample) on 2 shared cores: the lockstep run is
+# made patient (PATIENT_LOCKSTEP), so that the ring's wall-clock give-ups cannot change its result for a reason
+# that is not the flood's content.
 FLOODED = (topics.POSITION, *topics.PRESSURES, topics.COMMAND, topics.ESTIMATE, topics.FAULT_ESTIMATE, topics.FEEDBACK)
 
 
@@ -113,7 +109,7 @@ class Flood:
 @pytest.mark.ros
 def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     with Flood(tmp_path / "flood.log") as flood:
-        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep", overrides=PATIENT)
+        res = run_graph(scenario, "ftc_on", tmp_path / "run", mode="lockstep", overrides=PATIENT_LOCKSTEP)
         assert flood.p.poll() is None, f"the flood ran through the whole run: {flood.text()}"
     assert res.ok, res.logs
     assert all(code == 0 for code in res.exit_codes.values()), res.exit_codes  # every node alive to the end

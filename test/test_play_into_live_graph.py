@@ -13,7 +13,7 @@ import pytest
 
 from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.graph.run import run_graph
-from eha_bringup.graph.testing import Proc
+from eha_bringup.graph.testing import PATIENT_LOCKSTEP, Proc
 from eha_bringup.results.report import read_run
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
@@ -49,7 +49,11 @@ def test_play_refuses_a_live_graph_and_plays_under_a_namespace(tmp_path: Path, m
             procs.append(Proc(cli, env))
             procs.append(Proc([*cli, "--namespace", "/replay"], env))
 
-    res = run_graph(scenario, "ftc_on", tmp_path / "live", mode="lockstep", progress=progress)
+    # Two players start (imports, discovery) while the live run goes: patient, so that a sensor part only late
+    # or lost once on the loaded machine is not taken for a dropout (the observer's `dropped_parts`).
+    res = run_graph(
+        scenario, "ftc_on", tmp_path / "live", mode="lockstep", progress=progress, overrides=PATIENT_LOCKSTEP
+    )
     assert res.ok, res.logs
     refused, replay = procs
     assert refused.wait(60) == 2, refused.text()

@@ -77,7 +77,10 @@ def test_topic_hz_reports_the_rate(graph) -> None:  # type: ignore[no-untyped-de
     assert rates[-1] == pytest.approx(rate, rel=0.15), (rates[-1], rate)
     m = re.findall(r"min: ([0-9.]+)s max: ([0-9.]+)s std dev: ([0-9.]+)s window: (\d+)", out)[-1]
     lo, hi, _std, window = float(m[0]), float(m[1]), float(m[2]), int(m[3])
-    assert lo <= 1.0 / rate <= hi and window >= 0.5 * rate
+    # min / max are printed to 1 ms (as `ros2 topic hz` does): the mean period lies between them to within half
+    # of that last digit (a steady 200 Hz talker prints "max: 0.005s" for a true max of up to 5.0005 ms).
+    half_digit = 0.0005
+    assert lo - half_digit <= 1.0 / rate <= hi + half_digit and window >= 0.5 * rate
 
 
 def test_topic_info_names_the_publisher_qos(graph) -> None:  # type: ignore[no-untyped-def]

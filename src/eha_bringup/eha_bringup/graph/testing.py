@@ -17,6 +17,16 @@ from pathlib import Path
 from eha_common.testing import random_domain_id
 
 TEST_DIR = Path(__file__).resolve().parents[2] / "test"
+# Parameter overrides for a lockstep run that a test loads with other processes (a flood, players starting up):
+# the ring's wall-clock give-ups (observer: a sample incomplete for `sample_timeout`, a part still missing
+# `sample_repeat_grace` after the plant re-published the sample; switch: a sensor sample missing for
+# `sensor_grace`) would then fire for a part that is only late, or lost once and re-published 0.1 s later, and
+# change the lockstep result for a reason that is not what the test is about. Patient, a lost best-effort part
+# gets ~10 re-publishes before it counts as a dropout (docs/observer.md "Matching").
+PATIENT_LOCKSTEP = {
+    "observer": {"sample_timeout": 10.0, "sample_repeat_grace": 1.0},
+    "ftc_switch": {"sensor_grace": 1.0, "lockstep_timeout": 60.0},
+}
 
 
 def ros_env() -> dict[str, str]:
