@@ -47,7 +47,17 @@ import numpy as np
 import numpy.typing as npt
 
 from eha_common.jit import njit
-from eha_observer.kernels import NXA, NYM, OUTPUT_SCALE, STATE_SCALE, STATUS_OK, predict, screen, update
+from eha_observer.kernels import (
+    NXA,
+    NYM,
+    OUTPUT_SCALE,
+    STATE_SCALE,
+    STATUS_OK,
+    observer_workspace,
+    predict_into,
+    screen_into,
+    update_into,
+)
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -59,6 +69,20 @@ REASON_MEAN = 1  # mean-shift CUSUM (bias, gain, drift)
 REASON_VARIANCE = 2  # variance-collapse CUSUM (stuck, attenuated)
 REASON_NO_DATA = 3  # no usable sample for dropout_samples samples
 REASON_FLAG = 4  # position sensor: the EKBUIO's d^s detector flag
+
+# (observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,)): the scratch of `bank_step`.
+BankWorkspace = tuple[
+    tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray],
+    FloatArray,
+    FloatArray,
+    IntArray,
+]
+
+
+@njit
+def bank_workspace() -> BankWorkspace:
+    """Scratch of `bank_step`: (an observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,))."""
+    return observer_workspace(), np.zeros((4, NXA)), np.zeros((3, NXA, NXA)), np.zeros(NYM, dtype=np.int64)
 
 
 @njit
@@ -84,21 +108,34 @@ def bank_step(
     cal_gate: float,
     cal_jump: float,
     cal_drift: float,
-) -> tuple[FloatArray, np.ndarray, IntArray]:
+    z: FloatArray,
+    used: np.ndarray,
+    status: IntArray,
+    bw: BankWorkspace,
+) -> None:
     """Step every member over [t_{k-1}, t_k] and update it with y_k (module docstring), in place.
 
     Xb (m, 6) SI states, Psb (m, 6, 6) scaled covariances (kernels), blind (m, 4) rows each member ignores;
-    the other arguments as kernels.step (the start-up calibration bounds included, so a member is the main
-    observer without its rows, calibration and all). Returns (z (m, 4) normalised prior residuals, NaN where the row is
-    unusable; used (4,) the usable rows of y_k; status (m,) kernels status, a failed member keeps its state).
+    the other inputs as kernels.step (the start-up calibration bounds included, so a member is the main
+    observer without its rows, calibration and all). Writes z (m, 4) the normalised prior residuals (NaN where
+    the row is unusable), used (4,) the usable rows of y_k and status (m,) the kernels status of each member
+    (a failed member keeps its state); bw is the caller's `bank_workspace()`, kept across steps.
     """
+    w, vecs, mats, reason = bw
     m = Xb.shape[0]
-    used, _reason = screen(y, valid, limits)
-    z = np.full((m, NYM), np.nan)
-    status = np.zeros(m, dtype=np.int64)
+    screen_into(y, valid, limits, used, reason)
+    Xp = vecs[0]
+    Xu = vecs[1]
+    nu = vecs[2, :NYM]
+    Pp = mats[0]
+    Pu = mats[1]
+    S = mats[2, :NYM, :NYM]
     mask = np.empty(NYM, dtype=np.bool_)
     for i in range(m):
-        Xp, Pp, st = predict(Xb[i], Psb[i], voltage, mode, dt, substeps, p, qs, False)  # as kernels.step
+        status[i] = STATUS_OK
+        for c in range(NYM):
+            z[i, c] = math.nan
+        st = predict_into(Xb[i], Psb[i], voltage, mode, dt, substeps, p, qs, False, Xp, Pp, w)  # as kernels.step
         if st != STATUS_OK:
             status[i] = st
             continue
@@ -114,8 +151,8 @@ def bank_step(
             z[i, c] = r / math.sqrt(s) if s > 0.0 else math.nan
         for c in range(NYM):
             mask[c] = used[c] and not blind[i, c]
-        Xu, Pu, _nu, _S, _nis, _dof, st = update(
-            Xp, Pp, y, mask, rs, C, ebar_col, fault_row, g, calibrating, cal_gate, cal_jump, cal_drift
+        _nis, _dof, st = update_into(
+            Xp, Pp, y, mask, rs, C, ebar_col, fault_row, g, calibrating, cal_gate, cal_jump, cal_drift, Xu, Pu, nu, S, w
         )
         if st != STATUS_OK:
             status[i] = st
@@ -124,7 +161,6 @@ def bank_step(
             Xb[i, j] = Xu[j]
             for t in range(NXA):
                 Psb[i, j, t] = Pu[j, t]
-    return z, used, status
 
 
 @njit

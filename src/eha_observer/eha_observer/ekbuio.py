@@ -182,6 +182,7 @@ class Ekbuio:
         self._Ps = np.zeros((NX_AUG, NX_AUG))
         self._k = -1
         self._from_sensor = False  # the next initialisation starts from the reading even with a known prior
+        self._workspace = kernels.observer_workspace()  # scratch of the compiled step, reused every sample
 
     # ---- configuration ------------------------------------------------------------------------------
     @property
@@ -363,7 +364,10 @@ class Ekbuio:
         cal = k < self._cal_steps
         m = mode_for(voltage) if mode is None else int(mode)
         cfg = self._config
-        X, Ps, P, nu, S, nis, dof, used, reason, st = kernels.step(
+        X, Ps, P = np.empty(NX_AUG), np.empty((NX_AUG, NX_AUG)), np.empty((NX_AUG, NX_AUG))
+        nu, S = np.empty(NY), np.empty((NY, NY))
+        used, reason = np.zeros(NY, dtype=np.bool_), np.zeros(NY, dtype=np.int64)
+        nis, dof, st = kernels.step(
             self._X,
             self._Ps,
             arr,
@@ -384,6 +388,14 @@ class Ekbuio:
             self._cal_gate,
             self._cal_jump,
             self._cal_drift,
+            X,
+            Ps,
+            P,
+            nu,
+            S,
+            used,
+            reason,
+            self._workspace,
         )
         if dof < NY or st != kernels.STATUS_OK:
             self._count(reason)

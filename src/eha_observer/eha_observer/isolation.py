@@ -163,6 +163,7 @@ class SensorIsolator:
         self.isolated_at: dict[int, int] = {}  # row -> sample index of its (latest) isolation
         self.member_failures = 0
         self._synced = False
+        self._workspace = bank.bank_workspace()  # scratch of the compiled bank step, reused every sample
 
     @property
     def config(self) -> IsolationConfig:
@@ -234,7 +235,10 @@ class SensorIsolator:
                 used = observer_usable(observer, y, valid)
             else:
                 args = observer.bank_arguments()
-                z, used, status = bank.bank_step(
+                z = np.empty_like(self._z)
+                used = np.zeros(NY, dtype=np.bool_)
+                status = np.zeros(len(MEMBER_ROWS), dtype=np.int64)
+                bank.bank_step(
                     self._Xb,
                     self._Psb,
                     self._blind,
@@ -244,6 +248,10 @@ class SensorIsolator:
                     mode_for(voltage, hold),
                     est.calibrating,
                     *args,
+                    z,
+                    used,
+                    status,
+                    self._workspace,
                 )
                 if status.any():  # a member failed: it restarts from the main observer's state
                     self.member_failures += int(np.count_nonzero(status))

@@ -31,6 +31,11 @@ Update (eqs 37-38, sequential because R_k is diagonal):
      and, when the reading is consistent with a healthy sensor and the plant's speed limit, an EKF row of
      the no-fault hypothesis calibrates x_p as well (`calibration_row`).
 The innovation, its covariance and the NIS are those of the joint prior (all valid rows, before 1-2).
+
+The per-sample kernels (`step`, `predict_into`, `update_into`, eha_observer.bank.bank_step) write into
+caller-owned arrays and take their scratch from an `observer_workspace()` the caller keeps: a step allocates
+nothing (the filter loops `run` and the fused closed loop run at the speed of their arithmetic). `predict`
+and `update` are allocating conveniences over them, with the same operations in the same order.
 """
 
 from __future__ import annotations
@@ -40,7 +45,15 @@ import math
 import numpy as np
 
 from eha_common.jit import njit
-from eha_plant_sim.integrator import GAMMA, eval_into, lu_factor_into, lu_solve_into, robust_substep_into, workspace
+from eha_plant_sim.integrator import (
+    GAMMA,
+    W_KEY,
+    eval_into,
+    lu_factor_into,
+    lu_solve_into,
+    robust_substep_into,
+    workspace,
+)
 from eha_plant_sim.model import FloatArray
 
 NXA = 6
@@ -84,6 +97,74 @@ def resolvent_into(J: FloatArray, hg: float, out: FloatArray, A: FloatArray, piv
             out[i, j] = col[i]
 
 
+# ---- observer workspace (`observer_workspace()`): scratch of the `*_into` kernels, no allocation per step ----
+# 6 x 6 matrix slots (a 5 x 5 or m x n block is a view of one).
+_M_JA = 0  # J(x_n) of the sub-step
+_M_JB = 1  # J(x_{n+1})
+_M_J1 = 2  # stage-1 Jacobian
+_M_PHI = 3
+_M_T = 4
+_M_B = 5
+_M_M1 = 6
+_M_M2 = 7
+_M_A = 8  # resolvent LU
+_M_COLS = 9  # resolvent columns (2, 5)
+_M_CP = 10  # update: C P (4, 6)
+_M_S = 11  # update: S (4, 4)
+_M_SV = 12  # update: S of the valid rows
+_M_L = 13  # Cholesky factor
+_M_SM = 14  # S of the pressure rows
+_M_K = 15  # gain (6, m)
+_M_CM = 16  # C of the pressure rows (m, 6)
+_M_JA2 = 17  # Joseph / calibration A
+_M_JB2 = 18  # Joseph / calibration B
+_M_PP = 19  # step: the prior covariance P_{k|k-1}
+_M_N = 20
+# vector slots (6,)
+_V_X = 0  # predict: plant state
+_V_XN = 1
+_V_DX = 2
+_V_COL = 3
+_V_XS = 4  # update: scaled state
+_V_YS = 5
+_V_NU = 6
+_V_NV = 7
+_V_Z = 8
+_V_RM = 9
+_V_RHS = 10
+_V_COL2 = 11
+_V_KD = 12
+_V_C0 = 13
+_V_PC0 = 14
+_V_KX = 15
+_V_XP = 16  # step: the prior state X_{k|k-1}
+_V_N = 17
+# int slots (6,): valid-row indices, pressure-row indices
+_I_IDX = 0
+_I_ROWS = 1
+_I_N = 2
+
+
+@njit
+def observer_workspace() -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray]:
+    """Scratch of `predict_into` / `update_into` / `step`: (matrices (20, 6, 6), vectors (17, 6),
+    ints (2, 6), and the integrator workspace rows, M, J, piv of `integrator.workspace()`).
+
+    Allocate once per filter loop (or per bank) and pass it on; one workspace serves one call at a time.
+    The integrator's model cache is invalidated at the start of every prediction, so a reused workspace
+    gives bit for bit what a fresh one gives."""
+    ws, Mw, Jw, piv = workspace()
+    return (
+        np.zeros((_M_N, NXA, NXA)),
+        np.zeros((_V_N, NXA)),
+        np.zeros((_I_N, NXA), dtype=np.int64),
+        ws,
+        Mw,
+        Jw,
+        piv,
+    )
+
+
 @njit
 def predict(
     X: FloatArray,
@@ -103,35 +184,70 @@ def predict(
     column of P zeroed; the observer's own step no longer uses it, the start-up calibration runs the fault
     channel from the first sample). Returns (X, Ps, status); status != 0 leaves the inputs unchanged.
     """
+    Xn = np.empty(NXA)
+    Pn = np.empty((NXA, NXA))
+    st = predict_into(X, Ps, voltage, mode, dt, substeps, p, qs, pin_fault, Xn, Pn, observer_workspace())
+    if st != STATUS_OK:
+        return X, Ps, st
+    return Xn, Pn, STATUS_OK
+
+
+@njit
+def predict_into(
+    X: FloatArray,
+    Ps: FloatArray,
+    voltage: float,
+    mode: int,
+    dt: float,
+    substeps: int,
+    p: FloatArray,
+    qs: FloatArray,
+    pin_fault: bool,
+    Xout: FloatArray,
+    P: FloatArray,
+    w: tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray],
+) -> int:
+    """`predict` into Xout (6,), P (6, 6) (neither may be X or Ps) with a workspace (`observer_workspace`).
+
+    Returns the status; where it is not STATUS_OK, Xout and P hold nothing meaningful."""
+    wm, wv, _wi, ws, Mw, Jw, piv = w
+    ws[W_KEY, 2] = 0.0  # a fresh model cache, as a fresh integrator workspace has
     h = dt / substeps
     hg = h * GAMMA
-    x = X[:NXP].copy()
-    xn = np.empty(NXP)
-    dx = np.empty(NXP)
-    Ja = np.zeros((NXP, NXP))
-    Jb = np.zeros((NXP, NXP))
-    ws, Mw, Jw, piv = workspace()
+    x = wv[_V_X, :NXP]
+    xn = wv[_V_XN, :NXP]
+    dx = wv[_V_DX, :NXP]
+    col = wv[_V_COL, :NXP]
+    for i in range(NXP):
+        x[i] = X[i]
+    Ja = wm[_M_JA, :NXP, :NXP]
+    Jb = wm[_M_JB, :NXP, :NXP]
+    J1 = wm[_M_J1, :NXP, :NXP]
+    Phi = wm[_M_PHI, :NXP, :NXP]
+    T = wm[_M_T, :NXP, :NXP]
+    B = wm[_M_B, :NXP, :NXP]
+    M1 = wm[_M_M1, :NXP, :NXP]
+    M2 = wm[_M_M2, :NXP, :NXP]
+    A = wm[_M_A, :NXP, :NXP]
+    cols = wm[_M_COLS, :2, :NXP]
     eval_into(x, voltage, mode, p, dx, ws, Jw)  # J(x_n); cached: the first Newton iterate of the step is x_n
-    Ja[:, :] = Jw
-    J1 = np.empty((NXP, NXP))
-    P = Ps.copy()
-    Phi = np.empty((NXP, NXP))
-    T = np.empty((NXP, NXP))
-    B = np.empty((NXP, NXP))
-    M1 = np.empty((NXP, NXP))
-    M2 = np.empty((NXP, NXP))
-    A = np.empty((NXP, NXP))
-    cols = np.empty((2, NXP))
-    col = np.empty(NXP)
+    for i in range(NXP):
+        for j in range(NXP):
+            Ja[i, j] = Jw[i, j]
+    for i in range(NXA):
+        for j in range(NXA):
+            P[i, j] = Ps[i, j]
     for _ in range(substeps):
         robust_substep_into(x, voltage, mode, h, p, xn, ws, Mw, Jw, piv)
         for i in range(NXP):
             if not math.isfinite(xn[i]):
-                return X, Ps, STATUS_PREDICTION_FAILED
+                return STATUS_PREDICTION_FAILED
         # J(x_{n+1}): the integrator's last Newton evaluation is at x_{n+1} unless the pressure floor or a
         # halving moved it; the workspace cache (integrator.eval_into) answers it then, else it is evaluated.
         eval_into(xn, voltage, mode, p, dx, ws, Jw)
-        Jb[:, :] = Jw
+        for i in range(NXP):
+            for j in range(NXP):
+                Jb[i, j] = Jw[i, j]
         # Stage 1 sits at t_n + gamma h: its Jacobian interpolated between the sub-step's ends.
         for i in range(NXP):
             for j in range(NXP):
@@ -178,43 +294,45 @@ def predict(
             P[i, NXP] = col[i]
             P[NXP, i] = col[i]
         P[NXP, NXP] += h * qs[NXP]
-        x[:] = xn
-        Ja[:, :] = Jb
-    Xn = np.empty(NXA)
-    Xn[:NXP] = x
-    Xn[NXP] = X[NXP]
+        for i in range(NXP):
+            x[i] = xn[i]
+        for i in range(NXP):
+            for j in range(NXP):
+                Ja[i, j] = Jb[i, j]
+    for i in range(NXP):
+        Xout[i] = x[i]
+    Xout[NXP] = X[NXP]
     if pin_fault:  # d^s known to be 0
-        Xn[NXP] = 0.0
+        Xout[NXP] = 0.0
         for i in range(NXA):
             P[i, NXP] = 0.0
             P[NXP, i] = 0.0
-    return Xn, P, STATUS_OK
+    return STATUS_OK
 
 
 @njit
-def cholesky(A: FloatArray, n: int) -> tuple[FloatArray, bool]:
-    """Lower Cholesky factor of the leading n x n block of a symmetric matrix; ok = False if not PD."""
-    L = np.zeros((n, n))
+def cholesky(A: FloatArray, n: int, L: FloatArray) -> bool:
+    """Lower Cholesky factor of the leading n x n block of a symmetric A into L (n, n) (its lower triangle,
+    the only part `cho_solve` reads); False if A is not positive definite."""
     for j in range(n):
         s = A[j, j]
         for m in range(j):
             s -= L[j, m] * L[j, m]
         if not s > 0.0:
-            return L, False
+            return False
         L[j, j] = math.sqrt(s)
         for i in range(j + 1, n):
             t = A[i, j]
             for m in range(j):
                 t -= L[i, m] * L[j, m]
             L[i, j] = t / L[j, j]
-    return L, True
+    return True
 
 
 @njit
-def cho_solve(L: FloatArray, b: FloatArray) -> FloatArray:
-    """Solve (L L^T) z = b for z, b of shape (n,)."""
+def cho_solve(L: FloatArray, b: FloatArray, z: FloatArray) -> None:
+    """Solve (L L^T) z = b into z (n,) (z must not be b)."""
     n = L.shape[0]
-    z = np.empty(n)
     for i in range(n):
         s = b[i]
         for m in range(i):
@@ -225,28 +343,27 @@ def cho_solve(L: FloatArray, b: FloatArray) -> FloatArray:
         for m in range(i + 1, n):
             s -= L[m, i] * z[m]
         z[i] = s / L[i, i]
-    return z
 
 
 @njit
-def joseph_update(P: FloatArray, K: FloatArray, C: FloatArray, Rd: FloatArray) -> FloatArray:
-    """Joseph form (I - K C) P (I - K C)^T + K diag(Rd) K^T; K (6, m), C (m, 6), Rd (m,). Symmetric result."""
+def joseph_update(
+    P: FloatArray, K: FloatArray, C: FloatArray, Rd: FloatArray, A: FloatArray, B: FloatArray, out: FloatArray
+) -> None:
+    """Joseph form (I - K C) P (I - K C)^T + K diag(Rd) K^T into out (6, 6) (may be P; symmetric);
+    K (6, m), C (m, 6), Rd (m,); A, B (6, 6) scratch."""
     m = C.shape[0]
-    A = np.eye(NXA)
     for i in range(NXA):
         for j in range(NXA):
             s = 0.0
             for r in range(m):
                 s += K[i, r] * C[r, j]
-            A[i, j] -= s
-    B = np.empty((NXA, NXA))
+            A[i, j] = (1.0 if i == j else 0.0) - s
     for i in range(NXA):
         for j in range(NXA):
             s = 0.0
             for t in range(NXA):
                 s += A[i, t] * P[t, j]
             B[i, j] = s
-    out = np.empty((NXA, NXA))
     for i in range(NXA):
         for j in range(i, NXA):
             s = 0.0
@@ -256,7 +373,6 @@ def joseph_update(P: FloatArray, K: FloatArray, C: FloatArray, Rd: FloatArray) -
                 s += K[i, r] * Rd[r] * K[j, r]
             out[i, j] = s
             out[j, i] = s
-    return out
 
 
 @njit
@@ -290,8 +406,11 @@ def calibration_row(
     gate: float,
     jump: float,
     drift: float,
-) -> tuple[FloatArray, FloatArray]:
-    """Position row during the start-up calibration (scaled units; Xs (6,), P (6, 6), y and r_var scalars).
+    wm: FloatArray,
+    wv: FloatArray,
+) -> None:
+    """Position row during the start-up calibration (scaled units; Xs (6,), P (6, 6) updated in
+    place, y and r_var scalars; wm, wv the matrix and vector slots of an `observer_workspace`).
 
     Two gains on the same reading, c = C_k[f] = e_x + e_d:
       fault channel (always, armed from the first sample): d^s += g (y - x^_p - d^s), K_d = g Ebar[:, f];
@@ -300,8 +419,10 @@ def calibration_row(
     X <- X + K_x r + K_d (y - c X); for any two gains the exact covariance is
         P <- A P A^T + R (K_x + K_d)(K_x + K_d)^T,   A = I - K_x c0^T - K_d c^T.
     """
-    kd = np.zeros(NXA)
-    c0 = np.empty(NXA)
+    kd = wv[_V_KD]
+    c0 = wv[_V_C0]
+    pc0 = wv[_V_PC0]
+    kx = wv[_V_KX]
     for j in range(NXA):
         kd[j] = g * ebar_col[j] * OUTPUT_SCALE[f] / STATE_SCALE[j]
         c0[j] = c[j] if ebar_col[j] == 0.0 else 0.0
@@ -313,7 +434,6 @@ def calibration_row(
     nu = y - cx
     d = (y - nu) - (y - r)  # c X - c0 X: the prior fault estimate seen by this row
     s0 = r_var
-    pc0 = np.empty(NXA)
     for i in range(NXA):
         s = 0.0
         for j in range(NXA):
@@ -321,35 +441,33 @@ def calibration_row(
         pc0[i] = s
     for j in range(NXA):
         s0 += c0[j] * pc0[j]
-    kx = np.zeros(NXA)
+    for j in range(NXA):
+        kx[j] = 0.0
     if calibration_admits(r, s0, d, g, gate, jump, drift):
         for j in range(NXA):
             if ebar_col[j] == 0.0:
                 kx[j] = pc0[j] / s0
-    Xn = Xs.copy()
     for j in range(NXA):
-        Xn[j] += kx[j] * r + kd[j] * nu
-    A = np.eye(NXA)
+        Xs[j] += kx[j] * r + kd[j] * nu
+    A = wm[_M_JA2]
+    B = wm[_M_JB2]
     for i in range(NXA):
         for j in range(NXA):
-            A[i, j] -= kx[i] * c0[j] + kd[i] * c[j]
-    B = np.empty((NXA, NXA))
+            A[i, j] = (1.0 if i == j else 0.0) - (kx[i] * c0[j] + kd[i] * c[j])
     for i in range(NXA):
         for j in range(NXA):
             s = 0.0
             for t in range(NXA):
                 s += A[i, t] * P[t, j]
             B[i, j] = s
-    Pn = np.empty((NXA, NXA))
     for i in range(NXA):
         for j in range(i, NXA):
             s = 0.0
             for t in range(NXA):
                 s += B[i, t] * A[j, t]
             s += r_var * (kx[i] + kd[i]) * (kx[j] + kd[j])
-            Pn[i, j] = s
-            Pn[j, i] = s
-    return Xn, Pn
+            P[i, j] = s
+            P[j, i] = s
 
 
 @njit
@@ -377,26 +495,65 @@ def update(
     Returns (X, Ps, nu, S, nis, dof, status): nu (4,) SI prior innovation (NaN where invalid), S (4, 4) SI
     prior innovation covariance (all rows), NIS = nu^T S^-1 nu over the `dof` valid rows.
     """
-    Xs = X / STATE_SCALE
-    ys = np.zeros(NYM)
-    for i in range(NYM):
-        if valid[i]:
-            ys[i] = y[i] / OUTPUT_SCALE[i]
-    # Joint prior innovation and its covariance (for NIS and the outputs).
+    Xo = np.empty(NXA)
+    Po = np.empty((NXA, NXA))
     nu = np.empty(NYM)
+    S = np.empty((NYM, NYM))
+    nis, dof, st = update_into(
+        X, Ps, y, valid, rs, C, ebar_col, fault_row, g, calibrating, cal_gate, cal_jump, cal_drift,
+        Xo, Po, nu, S, observer_workspace(),
+    )  # fmt: skip
+    if st != STATUS_OK:
+        return X, Ps, nu, S, nis, dof, st
+    return Xo, Po, nu, S, nis, dof, st
+
+
+@njit
+def update_into(
+    X: FloatArray,
+    Ps: FloatArray,
+    y: FloatArray,
+    valid: np.ndarray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    fault_row: int,
+    g: float,
+    calibrating: bool,
+    cal_gate: float,
+    cal_jump: float,
+    cal_drift: float,
+    Xout: FloatArray,
+    Pout: FloatArray,
+    nu_si: FloatArray,
+    S_si: FloatArray,
+    w: tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray],
+) -> tuple[float, int, int]:
+    """`update` into Xout (6,), Pout (6, 6) (neither may be X or Ps), nu_si (4,), S_si (4, 4) with a
+    workspace (`observer_workspace`). Returns (nis, dof, status); where status != 0, Xout and Pout hold
+    nothing meaningful, nu_si and S_si are as `update` returns them then (scaled, NaN-free)."""
+    wm, wv, wi, _ws, _Mw, _Jw, _piv = w
+    Xs = wv[_V_XS]
+    for j in range(NXA):
+        Xs[j] = X[j] / STATE_SCALE[j]
+    ys = wv[_V_YS, :NYM]
+    for i in range(NYM):
+        ys[i] = y[i] / OUTPUT_SCALE[i] if valid[i] else 0.0
+    # Joint prior innovation and its covariance (for NIS and the outputs).
+    nu = wv[_V_NU, :NYM]
     for i in range(NYM):
         s = 0.0
         for j in range(NXA):
             s += C[i, j] * Xs[j]
         nu[i] = ys[i] - s
-    CP = np.empty((NYM, NXA))
+    CP = wm[_M_CP, :NYM, :]
     for i in range(NYM):
         for j in range(NXA):
             s = 0.0
             for t in range(NXA):
                 s += C[i, t] * Ps[t, j]
             CP[i, j] = s
-    S = np.empty((NYM, NYM))
+    S = wm[_M_S, :NYM, :NYM]
     for i in range(NYM):
         for j in range(i, NYM):
             s = 0.0
@@ -405,25 +562,26 @@ def update(
             S[i, j] = s
             S[j, i] = s
         S[i, i] += rs[i]
-    idx = np.empty(NYM, dtype=np.int64)
+    idx = wi[_I_IDX]
     dof = 0
     for i in range(NYM):
         if valid[i]:
             idx[dof] = i
             dof += 1
     nis = math.nan
-    status = 0
     if dof > 0:
-        Sv = np.empty((dof, dof))
-        nv = np.empty(dof)
+        Sv = wm[_M_SV, :dof, :dof]
+        nv = wv[_V_NV, :dof]
         for a in range(dof):
             nv[a] = nu[idx[a]]
             for b in range(dof):
                 Sv[a, b] = S[idx[a], idx[b]]
-        L, ok = cholesky(Sv, dof)
-        if not ok:
-            return X, Ps, nu, S, nis, dof, 2
-        z = cho_solve(L, nv)
+        L = wm[_M_L, :dof, :dof]
+        if not cholesky(Sv, dof, L):
+            _copy_prior_outputs(nu, S, nu_si, S_si)
+            return nis, dof, STATUS_NOT_POSITIVE_DEFINITE
+        z = wv[_V_Z, :dof]
+        cho_solve(L, nv, z)
         nis = 0.0
         for a in range(dof):
             nis += nv[a] * z[a]
@@ -433,11 +591,14 @@ def update(
     for i in range(NYM):
         if valid[i] and i != fault_row:
             m += 1
-    P = Ps.copy()
+    P = Pout
+    for i in range(NXA):
+        for j in range(NXA):
+            P[i, j] = Ps[i, j]
     if m > 0:
-        Cm = np.empty((m, NXA))
-        Rm = np.empty(m)
-        rows = np.empty(m, dtype=np.int64)
+        Cm = wm[_M_CM, :m, :]
+        Rm = wv[_V_RM, :m]
+        rows = wi[_I_ROWS, :m]
         a = 0
         for i in range(NYM):
             if valid[i] and i != fault_row:
@@ -446,20 +607,22 @@ def update(
                 for j in range(NXA):
                     Cm[a, j] = C[i, j]
                 a += 1
-        Sm = np.empty((m, m))
+        Sm = wm[_M_SM, :m, :m]
         for a in range(m):
             for b in range(m):
                 Sm[a, b] = S[rows[a], rows[b]]
-        L, ok = cholesky(Sm, m)
-        if not ok:
-            return X, Ps, nu, S, nis, dof, 2
+        L = wm[_M_L, :m, :m]
+        if not cholesky(Sm, m, L):
+            _copy_prior_outputs(nu, S, nu_si, S_si)
+            return nis, dof, STATUS_NOT_POSITIVE_DEFINITE
         # K^T = S^-1 (C P): solve column by column of C P (P symmetric).
-        K = np.empty((NXA, m))
-        rhs = np.empty(m)
+        K = wm[_M_K, :, :m]
+        rhs = wv[_V_RHS, :m]
+        col = wv[_V_COL2, :m]
         for j in range(NXA):
             for a in range(m):
                 rhs[a] = CP[rows[a], j]
-            col = cho_solve(L, rhs)
+            cho_solve(L, rhs, col)
             for a in range(m):
                 K[j, a] = col[a]
         for j in range(NXA):
@@ -467,47 +630,58 @@ def update(
             for a in range(m):
                 s += K[j, a] * nu[rows[a]]
             Xs[j] += s
-        P = joseph_update(P, K, Cm, Rm)
+        joseph_update(P, K, Cm, Rm, wm[_M_JA2], wm[_M_JB2], P)
 
     # 2. Fault row: UIO channel; during the start-up calibration also the gated position calibration.
     f = fault_row
     if valid[f] and calibrating:
-        Xs, P = calibration_row(Xs, P, ys[f], rs[f], C[f], ebar_col, f, g, cal_gate, cal_jump, cal_drift)
+        calibration_row(Xs, P, ys[f], rs[f], C[f], ebar_col, f, g, cal_gate, cal_jump, cal_drift, wm, wv)
     elif valid[f]:
         s = 0.0
         for j in range(NXA):
             s += C[f, j] * Xs[j]
         nu_f = ys[f] - s
-        Kf = np.empty((NXA, 1))
+        Kf = wm[_M_K, :, :1]
         for j in range(NXA):
             Kf[j, 0] = g * ebar_col[j] * OUTPUT_SCALE[f] / STATE_SCALE[j]
         for j in range(NXA):
             Xs[j] += Kf[j, 0] * nu_f
-        Cf = np.empty((1, NXA))
-        for j in range(NXA):
-            Cf[0, j] = C[f, j]
-        Rf = np.empty(1)
-        Rf[0] = rs[f]
-        P = joseph_update(P, Kf, Cf, Rf)
+        Cf = C[f : f + 1, :]
+        Rf = rs[f : f + 1]
+        joseph_update(P, Kf, Cf, Rf, wm[_M_JA2], wm[_M_JB2], P)
 
-    Xo = Xs * STATE_SCALE
-    nu_si = np.empty(NYM)
-    S_si = np.empty((NYM, NYM))
+    for j in range(NXA):
+        Xout[j] = Xs[j] * STATE_SCALE[j]
     for i in range(NYM):
         nu_si[i] = nu[i] * OUTPUT_SCALE[i] if valid[i] else math.nan
         for j in range(NYM):
             S_si[i, j] = S[i, j] * (OUTPUT_SCALE[i] * OUTPUT_SCALE[j])
-    return Xo, P, nu_si, S_si, nis, dof, status
+    return nis, dof, STATUS_OK
+
+
+@njit
+def _copy_prior_outputs(nu: FloatArray, S: FloatArray, nu_out: FloatArray, S_out: FloatArray) -> None:
+    """What `update` returns as (nu, S) when it fails: the scaled prior innovation and covariance."""
+    for i in range(NYM):
+        nu_out[i] = nu[i]
+        for j in range(NYM):
+            S_out[i, j] = S[i, j]
 
 
 @njit
 def unscale_covariance(Ps: FloatArray) -> FloatArray:
     """P in SI units from its scaled form."""
     out = np.empty((NXA, NXA))
+    unscale_covariance_into(Ps, out)
+    return out
+
+
+@njit
+def unscale_covariance_into(Ps: FloatArray, out: FloatArray) -> None:
+    """`unscale_covariance` into out (6, 6)."""
     for i in range(NXA):
         for j in range(NXA):
             out[i, j] = Ps[i, j] * (STATE_SCALE[i] * STATE_SCALE[j])
-    return out
 
 
 REASON_USED = 0
@@ -524,7 +698,16 @@ def screen(y: FloatArray, valid: np.ndarray, limits: FloatArray) -> tuple[np.nda
     """
     used = np.zeros(NYM, dtype=np.bool_)
     reason = np.zeros(NYM, dtype=np.int64)
+    screen_into(y, valid, limits, used, reason)
+    return used, reason
+
+
+@njit
+def screen_into(y: FloatArray, valid: np.ndarray, limits: FloatArray, used: np.ndarray, reason: np.ndarray) -> None:
+    """`screen` into used (4,) bool and reason (4,) int."""
     for i in range(NYM):
+        used[i] = False
+        reason[i] = REASON_USED
         lo = limits[0] if i == 0 else limits[2]
         hi = limits[1] if i == 0 else limits[3]
         if not valid[i]:
@@ -535,7 +718,6 @@ def screen(y: FloatArray, valid: np.ndarray, limits: FloatArray) -> tuple[np.nda
             reason[i] = REASON_OUT_OF_RANGE
         else:
             used[i] = True
-    return used, reason
 
 
 @njit
@@ -557,27 +739,64 @@ def step(
     fault_row: int,
     g: float,
     limits: FloatArray,
-    cal_gate: float = 4.0,
-    cal_jump: float = 0.0,
-    cal_drift: float = 0.0,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float, int, np.ndarray, np.ndarray, int]:
+    cal_gate: float,
+    cal_jump: float,
+    cal_drift: float,
+    Xout: FloatArray,
+    Psout: FloatArray,
+    P: FloatArray,
+    nu: FloatArray,
+    S: FloatArray,
+    used: np.ndarray,
+    reason: np.ndarray,
+    w: tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray],
+) -> tuple[float, int, int]:
     """One observer step: screen y_k, predict over [t_{k-1}, t_k] with the held input (valve `mode`, 0 = hold),
     update (the calibration bounds as in `update`).
 
-    Returns (X, Ps, P (SI), nu, S, nis, dof, used, reason, status); on a failure (status != 0) X and Ps
-    are the inputs unchanged.
-    """
-    used, reason = screen(y, valid, limits)
-    Xp, Pp, st = predict(X, Ps, voltage, mode, dt, substeps, p, qs, False)
-    nan4 = np.full(NYM, np.nan)
+    Writes the new state into Xout (6,), Psout (6, 6) scaled (neither may be X or Ps), P (6, 6) SI, nu (4,)
+    and S (4, 4) SI (as `update`), used and reason (4,) (as `screen`); w is the caller's
+    `observer_workspace()`, kept across steps (no allocation per step). Returns (nis, dof, status).
+
+    Where status != 0, Xout and Psout hold nothing meaningful and P is the SI form of the input Ps; nu and
+    S are NaN after a failed prediction and as `update` returns them after a failed update."""
+    screen_into(y, valid, limits, used, reason)
+    wm = w[0]
+    Xp = w[1][_V_XP]
+    Pp = wm[_M_PP]
+    st = predict_into(X, Ps, voltage, mode, dt, substeps, p, qs, False, Xp, Pp, w)
     if st != STATUS_OK:
-        return X, Ps, unscale_covariance(Ps), nan4, np.full((NYM, NYM), np.nan), math.nan, 0, used, reason, st
-    Xu, Pu, nu, S, nis, dof, st = update(
-        Xp, Pp, y, used, rs, C, ebar_col, fault_row, g, calibrating, cal_gate, cal_jump, cal_drift
+        unscale_covariance_into(Ps, P)
+        for i in range(NYM):
+            nu[i] = math.nan
+            for j in range(NYM):
+                S[i, j] = math.nan
+        return math.nan, 0, st
+    nis, dof, st = update_into(
+        Xp,
+        Pp,
+        y,
+        used,
+        rs,
+        C,
+        ebar_col,
+        fault_row,
+        g,
+        calibrating,
+        cal_gate,
+        cal_jump,
+        cal_drift,
+        Xout,
+        Psout,
+        nu,
+        S,
+        w,
     )
     if st != STATUS_OK:
-        return X, Ps, unscale_covariance(Ps), nu, S, nis, dof, used, reason, st
-    return Xu, Pu, unscale_covariance(Pu), nu, S, nis, dof, used, reason, STATUS_OK
+        unscale_covariance_into(Ps, P)
+        return nis, dof, st
+    unscale_covariance_into(Psout, P)
+    return nis, dof, STATUS_OK
 
 
 @njit
@@ -633,36 +852,24 @@ def run(
     sto = np.zeros(n, dtype=np.int64)
     X = X0.copy()
     Ps = Ps0.copy()
+    Xn = np.empty(NXA)
+    Psn = np.empty((NXA, NXA))
+    P = np.empty((NXA, NXA))
+    nu = np.empty(NYM)
+    S = np.empty((NYM, NYM))
+    w = observer_workspace()
     for i in range(n):
         k = k0 + 1 + i
         cal = k < calibration_steps
-        X, Ps, P, nu, S, nis, dof, used, reason, st = step(
-            X,
-            Ps,
-            Y[i],
-            valid[i],
-            voltages[i],
-            modes[i],
-            cal,
-            dt,
-            substeps,
-            p,
-            qs,
-            rs,
-            C,
-            ebar_col,
-            fault_row,
-            g,
-            limits,
-            cal_gate,
-            cal_jump,
-            cal_drift,
-        )
-        usedo[i] = used
-        reasono[i] = reason
+        nis, dof, st = step(
+            X, Ps, Y[i], valid[i], voltages[i], modes[i], cal, dt, substeps, p, qs, rs, C, ebar_col, fault_row, g,
+            limits, cal_gate, cal_jump, cal_drift, Xn, Psn, P, nu, S, usedo[i], reasono[i], w,
+        )  # fmt: skip
         if st != STATUS_OK:
             sto[i:] = st
             break
+        X, Xn = Xn, X  # the new state becomes the next step's input; its buffer is reused
+        Ps, Psn = Psn, Ps
         Xo[i] = X
         Po[i] = P
         nuo[i] = nu

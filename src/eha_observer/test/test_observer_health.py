@@ -145,7 +145,9 @@ def test_bad_sensor_values_are_excluded_counted_and_the_node_keeps_serving(ctx: 
         est = np.array([m.position[0] for m in rig.estimates])
         assert rig.stamps() == [k * MS for k in range(120)] and np.all(np.isfinite(est))
         assert np.max(np.abs(est - run.truth[:120, 1])) < 0.02  # the bad samples did not throw the estimate off
-        assert testing.spin_until(rig.exe, lambda: len(rig.diag) >= 2, 5.0)
+        # A report published after the last sample: one received during the drive may predate sample 90.
+        seen = len(rig.diag)
+        assert testing.spin_until(rig.exe, lambda: len(rig.diag) > seen, 5.0)
         kv = rig.diag_kv()
         assert kv["excluded_nonfinite [x,P1,Ph,Pr]"] == "[1, 1, 0, 0]"
         assert kv["excluded_out_of_range [x,P1,Ph,Pr]"] == "[1, 0, 1, 1]"

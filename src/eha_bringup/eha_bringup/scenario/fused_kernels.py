@@ -40,7 +40,7 @@ import numpy.typing as npt
 
 from eha_common.jit import njit
 from eha_observer import bank, kernels
-from eha_plant_sim.integrator import zoh_step_kernel
+from eha_plant_sim.integrator import W_KEY, workspace, zoh_step_into
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -175,6 +175,37 @@ CS_N = 20
 GF_LIMIT = 0
 GF_REJECT = 1
 GF_N = 2
+
+
+# Scratch of the observer and bank steps, allocated once per loop (kernels.observer_workspace, bank_workspace).
+ObserverWorkspace = tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray]
+# (workspace, X, Ps, P (SI), nu, S, used, reason): kernels.step's outputs.
+ObserverScratch = tuple[
+    ObserverWorkspace, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray, IntArray
+]
+# (bank workspace, z (3, 4), used (4,), status (3,)): bank.bank_step's outputs.
+BankScratch = tuple[tuple[ObserverWorkspace, FloatArray, FloatArray, IntArray], FloatArray, BoolArray, IntArray]
+
+
+@njit
+def observer_scratch() -> ObserverScratch:
+    """Scratch of `observer_step`: a `kernels.observer_workspace()` and the outputs of `kernels.step`."""
+    return (
+        kernels.observer_workspace(),
+        np.empty(NXA),
+        np.empty((NXA, NXA)),
+        np.empty((NXA, NXA)),
+        np.empty(NY),
+        np.empty((NY, NY)),
+        np.zeros(NY, dtype=np.bool_),
+        np.zeros(NY, dtype=np.int64),
+    )
+
+
+@njit
+def bank_scratch() -> BankScratch:
+    """Scratch of `isolator_step`: a `bank.bank_workspace()` and the outputs of `bank.bank_step`."""
+    return bank.bank_workspace(), np.empty((NM, NY)), np.zeros(NY, dtype=np.bool_), np.zeros(NM, dtype=np.int64)
 
 
 @njit
@@ -334,15 +365,17 @@ def observer_step(
     obs_s: IntArray,
     X: FloatArray,
     Ps: FloatArray,
+    fw: ObserverScratch,
 ) -> bool:
     """Ekbuio.step after initialisation: predict + update, health check; commits X, P_s, k when it succeeds.
 
     Returns False where Ekbuio.step raises an ObserverError (prediction failed, innovation covariance not
-    positive definite, covariance diverged); the state is then unchanged, as there.
+    positive definite, covariance diverged); the state is then unchanged, as there. fw: `observer_scratch()`.
     """
     k = obs_s[OS_K] + 1
     cal = k < obs_i[OI_CAL_STEPS]
-    Xn, Psn, P, _, _, _, _, _, _, st = kernels.step(
+    w, Xn, Psn, P, nu, S, used, reason = fw
+    _nis, _dof, st = kernels.step(
         X,
         Ps,
         y,
@@ -363,6 +396,14 @@ def observer_step(
         obs_f[OF_CAL_GATE],
         obs_f[OF_CAL_JUMP],
         obs_f[OF_CAL_DRIFT],
+        Xn,
+        Psn,
+        P,
+        nu,
+        S,
+        used,
+        reason,
+        w,
     )
     if st != kernels.STATUS_OK:
         return False
@@ -407,6 +448,7 @@ def observer_process(
     det_f: FloatArray,
     det_s: IntArray,
     sup_flag: BoolArray,
+    fw: ObserverScratch,
 ) -> tuple[bool, bool, bool, bool]:
     """SupervisedObserver.process (no `initialise` request; `hold`: predict with every valve closed):
     returns (estimate present, flag, usable, calibrating).
@@ -428,7 +470,7 @@ def observer_process(
             calibrating = obs_i[OI_CAL_STEPS] > 0
     else:
         ok = observer_step(
-            y, valid, voltage, mode, p, qs, rs, C, ebar_col, limits, inv_norm2, obs_f, obs_i, obs_s, X, Ps
+            y, valid, voltage, mode, p, qs, rs, C, ebar_col, limits, inv_norm2, obs_f, obs_i, obs_s, X, Ps, fw
         )
         if ok:
             calibrating = obs_s[OS_K] < obs_i[OI_CAL_STEPS]
@@ -523,13 +565,16 @@ def isolator_step(
     synced: BoolArray,
     isolated_out: BoolArray,
     statistic_out: FloatArray,
+    bw: BankScratch,
 ) -> None:
     """SensorIsolator.step after the main observer's step (estimate of sample k_est, its d^s `d`, `flag`).
 
     y, valid: the sample before masking. On a pressure isolation the main observer's X, Ps (scaled) take
     the blind member's state (SensorIsolator._isolate -> Ekbuio.load_state). Writes isolated_out (4,) and
     statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
+    bw: `bank_scratch()`.
     """
+    bank_w, z, used, status = bw
     dropout = iso_f[IF_DROPOUT]
     for c in range(NY):
         statistic_out[c] = math.nan
@@ -537,10 +582,10 @@ def isolator_step(
         if k_est == 0 or not synced[0]:  # the main observer (re-)initialised: start from its state
             _isolator_sync(X, Ps, Xb, Psb, blind, latched, gp, gn, gv, zprev)
             synced[0] = True
-            used, _ = kernels.screen(y, valid, limits)
+            kernels.screen_into(y, valid, limits, used, bank_w[3])
         else:
             mode = 0 if hold else (1 if voltage >= 0.0 else -1)  # integrator.mode_for(voltage, hold)
-            z, used, status = bank.bank_step(
+            bank.bank_step(
                 Xb,
                 Psb,
                 blind,
@@ -562,6 +607,10 @@ def isolator_step(
                 obs_f[OF_CAL_GATE],
                 obs_f[OF_CAL_JUMP],
                 obs_f[OF_CAL_DRIFT],
+                z,
+                used,
+                status,
+                bank_w,
             )
             for i in range(NM):
                 if status[i] != 0:  # a member failed: it restarts from the main observer's state
@@ -609,7 +658,7 @@ def isolator_step(
             # Python max(a, b, c); the statistics are finite and >= +0.0, so the order cannot matter.
             statistic_out[r] = max(gp[i, r] / h_mean, gn[i, r] / h_mean, gv[i, r] / h_var)
     else:
-        used, _ = kernels.screen(y, valid, limits)
+        kernels.screen_into(y, valid, limits, used, bank_w[3])
         _count_nodata(nodata, used, valid)
     for c in range(NY):
         isolated_out[c] = latched[c]
@@ -963,6 +1012,10 @@ def closed_loop_kernel(
     sw_last = np.zeros(1)
     guard_last = np.zeros(1)
     u_prev = 0.0
+    fw = observer_scratch()
+    bw = bank_scratch()
+    pws, pM, pJ, ppiv = workspace()
+    xn = np.empty(5)
     for k in range(n):
         # 1. Plant sensors at t_k (SensorModel.read + FaultInjector.apply).
         for c in range(NY):
@@ -1019,6 +1072,7 @@ def closed_loop_kernel(
             det_f,
             det_s,
             sup_flag,
+            fw,
         )
         x_pos = math.nan
         if present:
@@ -1061,6 +1115,7 @@ def closed_loop_kernel(
                 synced,
                 iso_row,
                 stat_row,
+                bw,
             )
             for c in range(NY):
                 iso_out[k, c] = iso_row[c]
@@ -1082,10 +1137,11 @@ def closed_loop_kernel(
             if not math.isfinite(u):
                 return STATUS_NONFINITE_COMMAND, k
             mode = 1 if u >= 0.0 else -1
-            xn = zoh_step_kernel(x, u, mode, dt, substeps, p_plant)
+            pws[W_KEY, 2] = 0.0  # zoh_step_kernel's fresh workspace: no cached model evaluation
+            zoh_step_into(x, u, mode, dt, substeps, p_plant, xn, pws, pM, pJ, ppiv)
             for i in range(5):
                 if not math.isfinite(xn[i]):
                     return STATUS_INTEGRATION_FAILED, k
-            x = xn
+            x, xn = xn, x
         u_prev = guard_filter(u, guard_f, guard_last)
     return STATUS_OK, n
