@@ -53,3 +53,40 @@ def test_ticks_follow_absolute_deadlines_and_report(ctx) -> None:  # type: ignor
     assert "normal scheduling" in kv["setup"]  # fifo_priority=None: not asked for
     node.destroy_node()
     peer.destroy_node()
+
+
+class _CountingExecutor:
+    """Records the timeouts of spin_once (the executor PacedLoop serves while waiting)."""
+
+    def __init__(self) -> None:
+        self.spins: list[float] = []
+
+    def spin_once(self, timeout_sec: float) -> None:
+        self.spins.append(timeout_sec)
+
+
+def test_the_wait_serves_the_executor_only_with_room_for_it_or_when_it_starved(ctx, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from eha_common import paced_loop
+
+    node = rclpy.create_node("idle_rule", context=ctx)
+    exe = _CountingExecutor()
+    background: list[float] = []
+    loop = PacedLoop(exe, node, lambda: None, PERIOD_NS, background=lambda s: background.append(s) or False)
+    now = [100.0]
+    monkeypatch.setattr(paced_loop.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(paced_loop.time, "sleep", lambda s: None)
+    short = paced_loop.SPIN_MIN_S / 2
+    loop._idle(0.5e-3)  # room: served with the whole wait as its timeout
+    assert exe.spins == [0.5e-3]
+    for _ in range(5):  # short waits within MAX_STARVE_S of the last service: not served
+        now[0] += paced_loop.MAX_STARVE_S / 10
+        loop._idle(short)
+    assert exe.spins == [0.5e-3]
+    now[0] += paced_loop.MAX_STARVE_S  # starved: a short wait serves it too
+    loop._idle(short)
+    assert exe.spins == [0.5e-3, short]
+    loop._idle(short)  # and the starvation clock restarted
+    assert exe.spins == [0.5e-3, short]
+    first = min(0.5e-3, paced_loop._BACKGROUND_SLICE_S)  # a background slice is at most _BACKGROUND_SLICE_S
+    assert background == [first] + [short] * 7  # background work is offered in every wait, short or not
+    node.destroy_node()

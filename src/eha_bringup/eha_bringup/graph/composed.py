@@ -46,7 +46,9 @@ from eha_common.ros_main import EXIT_BAD_PARAMETER
 _START_TIMEOUT_S = 60.0
 _GRACE_S = 0.3
 _LOCKSTEP_SLICE_S = 0.002  # s of ring turns between two executor polls (timers, services) in lockstep
-_EVENTS_PER_SLICE = 8  # executor events served per slice (an empty spin_once(0) costs a few us)
+_EVENTS_PER_SLICE = (
+    2  # executor events served per slice: 1000/s, above the timers' rate (an empty spin_once(0) costs ~60 us here)
+)
 
 
 def node_factories() -> list[type[Node]]:
@@ -84,20 +86,25 @@ def local_topics(nodes: Sequence[Node]) -> dict[str, tuple[str, Any]]:
 
 
 def warm_up_kernels() -> None:
-    """Load the plant's and the observer's numba kernels in this process now (from the on-disk cache): the first
-    call of each otherwise takes ~50 ms inside the loop (a burst of missed deadlines at the start)."""
+    """Load the plant's, the observer's and its isolation bank's numba kernels in this process now (from the
+    on-disk cache): the first call of each otherwise takes ~30-50 ms inside the loop (a burst of missed deadlines
+    at the start)."""
     import numpy as np
 
     from eha_observer.config import ObserverConfig
+    from eha_observer.detector import FaultDetector
     from eha_observer.ekbuio import Ekbuio
+    from eha_observer.isolation import IsolatingObserver, SensorIsolator
+    from eha_observer.supervisor import SupervisedObserver
     from eha_plant_sim.config import PlantParams
     from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
 
     sim = PlantSimulator(SimulatorConfig.from_config())
     obs = Ekbuio(ObserverConfig.from_config(), PlantParams.from_config())
+    fdi = IsolatingObserver(SupervisedObserver(obs, FaultDetector()), SensorIsolator())  # and the isolation bank
     for _ in range(3):
         s = sim.measure()
-        obs.step(np.array([s.position, s.p1, s.p_head, s.p_rod]), None, 0.5)
+        fdi.process(np.array([s.position, s.p1, s.p_head, s.p_rod]), np.ones(4, dtype=np.bool_), 0.5)
         sim.step(0.5)
 
 
