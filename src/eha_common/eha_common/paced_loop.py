@@ -5,8 +5,9 @@ that wake-up alone makes a 1 kHz ring miss tens of percent of its deadlines. `Pa
 at t_k = t0 + k dt (system clock, the plant's stamp clock) from the thread that spins the executor:
 
     wait:   executor.spin_once(timeout) while more than the spin margin is left (timers, services, messages
-            from other processes are served in that time; not in the last SPIN_MIN_S unless the executor went
-            unserved for MAX_STARVE_S), then poll the clock to t_k (eha_common.realtime);
+            from other processes are served in that time; with `spin_min_s`, only while that much is left,
+            or when the executor went unserved for MAX_STARVE_S), then poll the clock to t_k
+            (eha_common.realtime);
     tick:   the plant's step and publish of sample k (plant_node.take_tick);
     after:  optional work that must follow the tick at once (the composed layout drains its in-process bus:
             the whole ring runs before the next deadline);
@@ -32,6 +33,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from eha_common import topics
+from eha_common.errors import ParameterError
 from eha_common.realtime import (
     NS_PER_S,
     DeadlinePacer,
@@ -44,8 +46,8 @@ from eha_common.realtime import (
 RCLError = _rclpy.RCLError
 SPIN_MARGIN_S = 2e-4  # s polled before each deadline (a sleeping wake-up is 50-100 us late, more under load)
 FIFO_PRIORITY = 80  # SCHED_FIFO priority of the loop thread where the OS allows it (below the kernel's threads)
-SPIN_MIN_S = 3e-4  # s of wait at least for serving the executor inside the loop (PacedLoop._idle)
-MAX_STARVE_S = 0.1  # s the executor may go unserved while every period is too full for it
+SPIN_MIN_S = 3e-4  # s of wait at least for serving the executor, for a loop whose ring does not need it (_idle)
+MAX_STARVE_S = 0.1  # s the executor may go unserved then while every period is too full for it
 _REPORT_PERIOD_S = 1.0
 _BACKGROUND_SLICE_S = 2e-4  # s of background work between two looks at the executor and the clock
 LOOP_STATUS_PREFIX = "paced loop: "  # + node name; not "<node>: ...": readers pick a node's status by prefix
@@ -75,9 +77,12 @@ class PacedLoop:
         after_tick: Callable[[], object] | None = None,
         background: Callable[[float], bool] | None = None,
         spin_margin_s: float = SPIN_MARGIN_S,
+        spin_min_s: float = 0.0,
         fifo_priority: int | None = FIFO_PRIORITY,
         cpus: tuple[int, ...] | None = None,
     ) -> None:
+        if not spin_min_s >= 0:
+            raise ParameterError(f"spin_min_s must be >= 0 s, got {spin_min_s}")
         self.executor = executor
         self.node = node
         self.tick = tick
@@ -92,16 +97,21 @@ class PacedLoop:
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._window_from = 0
         self.publish_failures = 0
+        self.spin_min_s = float(spin_min_s)
         self._served = 0.0  # time.monotonic() of the last executor service inside the wait
 
     def _idle(self, timeout_s: float) -> None:
-        """Waiting time: background work in short slices, and the executor served (one event) when the wait
-        leaves room for it: a spin_once costs ~60 us even with nothing to do and runs a whole callback when
-        there is an event (a /diagnostics report, a graph poll: up to ~1 ms), so with less than SPIN_MIN_S to
-        go it would make the tick late. It is served anyway once MAX_STARVE_S has passed without (a loop that
-        is busy every period still answers its timers and services, at a lower rate)."""
+        """Waiting time: background work in short slices, and the executor served (one event).
+
+        With `spin_min_s` > 0 (a loop whose ring does not need the executor: the composed layout's bus) the
+        executor is served only when the wait leaves at least spin_min_s for it: a spin_once costs ~60 us even
+        with nothing to do and runs a whole callback when there is an event (a /diagnostics report, a graph
+        poll: up to ~1 ms), so late in the wait it makes the tick late. It is served anyway once MAX_STARVE_S
+        has passed without (a loop busy every period still answers its timers and services, at a lower rate).
+        With 0 (the default: a plant node whose command arrives through the executor) it is served whenever
+        the loop waits."""
         now = time.monotonic()
-        serve = timeout_s >= SPIN_MIN_S or now - self._served >= MAX_STARVE_S
+        serve = timeout_s >= self.spin_min_s or now - self._served >= MAX_STARVE_S
         if self.background is not None and self.background(min(timeout_s, _BACKGROUND_SLICE_S)):
             if serve:
                 self._served = now

@@ -12,6 +12,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 
 from eha_common import testing, topics
+from eha_common.errors import ParameterError
 from eha_common.paced_loop import LOOP_STATUS_PREFIX, PacedLoop, RCLError
 
 pytestmark = pytest.mark.ros
@@ -65,13 +66,20 @@ class _CountingExecutor:
         self.spins.append(timeout_sec)
 
 
-def test_the_wait_serves_the_executor_only_with_room_for_it_or_when_it_starved(ctx, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_with_spin_min_the_wait_serves_the_executor_only_with_room_for_it_or_when_it_starved(ctx, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     from eha_common import paced_loop
 
     node = rclpy.create_node("idle_rule", context=ctx)
     exe = _CountingExecutor()
     background: list[float] = []
-    loop = PacedLoop(exe, node, lambda: None, PERIOD_NS, background=lambda s: background.append(s) or False)
+    loop = PacedLoop(
+        exe,
+        node,
+        lambda: None,
+        PERIOD_NS,
+        background=lambda s: background.append(s) or False,
+        spin_min_s=paced_loop.SPIN_MIN_S,
+    )
     now = [100.0]
     monkeypatch.setattr(paced_loop.time, "monotonic", lambda: now[0])
     monkeypatch.setattr(paced_loop.time, "sleep", lambda s: None)
@@ -89,4 +97,11 @@ def test_the_wait_serves_the_executor_only_with_room_for_it_or_when_it_starved(c
     assert exe.spins == [0.5e-3, short]
     first = min(0.5e-3, paced_loop._BACKGROUND_SLICE_S)  # a background slice is at most _BACKGROUND_SLICE_S
     assert background == [first] + [short] * 7  # background work is offered in every wait, short or not
+    default = PacedLoop(exe, node, lambda: None, PERIOD_NS)  # spin_min_s 0: the executor in every wait
+    exe.spins.clear()
+    default._idle(short)
+    default._idle(short)
+    assert exe.spins == [short, short]
+    with pytest.raises(ParameterError, match="spin_min_s"):
+        PacedLoop(exe, node, lambda: None, PERIOD_NS, spin_min_s=-1.0)
     node.destroy_node()

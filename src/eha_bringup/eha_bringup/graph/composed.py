@@ -125,10 +125,18 @@ def run_lockstep(executor: Any, bus: IntraProcessBus, plant: Any) -> None:
 def realtime_loop(executor: Any, bus: IntraProcessBus, plant: Any) -> Any:
     """The plant's tick on a paced loop, the ring drained through the bus right after each tick (prepared:
     call before the plant starts)."""
-    from eha_common.paced_loop import PacedLoop
+    from eha_common.paced_loop import SPIN_MIN_S, PacedLoop
 
+    # The ring runs through the bus (after_tick), not the executor: the executor's timers and services may wait
+    # for room in the period (spin_min_s) instead of making the next tick late.
     loop = PacedLoop(
-        executor, plant, plant.take_tick(), plant.sample_period_ns, after_tick=bus.drain, background=bus.drain_taps
+        executor,
+        plant,
+        plant.take_tick(),
+        plant.sample_period_ns,
+        after_tick=bus.drain,
+        background=bus.drain_taps,
+        spin_min_s=SPIN_MIN_S,
     )
     loop.prepare()
     return loop
