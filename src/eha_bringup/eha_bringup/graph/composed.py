@@ -46,9 +46,8 @@ from eha_common.ros_main import EXIT_BAD_PARAMETER
 _START_TIMEOUT_S = 60.0
 _GRACE_S = 0.3
 _LOCKSTEP_SLICE_S = 0.002  # s of ring turns between two executor polls (timers, services) in lockstep
-_EVENTS_PER_SLICE = (
-    2  # executor events served per slice: 1000/s, above the timers' rate (an empty spin_once(0) costs ~60 us here)
-)
+# Executor events served per slice: 1000/s, above the timers' rate (an empty spin_once(0) costs ~60 us here).
+_EVENTS_PER_SLICE = 2
 
 
 def node_factories() -> list[type[Node]]:
