@@ -53,6 +53,7 @@ from eha_observer.kernels import (
     OUTPUT_SCALE,
     STATE_SCALE,
     STATUS_OK,
+    ObserverWorkspace,
     observer_workspace,
     predict_into,
     screen_into,
@@ -71,12 +72,7 @@ REASON_NO_DATA = 3  # no usable sample for dropout_samples samples
 REASON_FLAG = 4  # position sensor: the EKBUIO's d^s detector flag
 
 # (observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,)): the scratch of `bank_step`.
-BankWorkspace = tuple[
-    tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray],
-    FloatArray,
-    FloatArray,
-    IntArray,
-]
+BankWorkspace = tuple[ObserverWorkspace, FloatArray, FloatArray, IntArray]
 
 
 @njit

@@ -43,12 +43,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from eha_common.jit import njit
 from eha_plant_sim.integrator import (
     GAMMA,
-    W_KEY,
     eval_into,
+    forget_evaluation,
     lu_factor_into,
     lu_solve_into,
     robust_substep_into,
@@ -96,6 +97,11 @@ def resolvent_into(J: FloatArray, hg: float, out: FloatArray, A: FloatArray, piv
         for i in range(NXP):
             out[i, j] = col[i]
 
+
+# (matrix slots, vector slots, int slots, integrator rows, M, J, pivots): the type of `observer_workspace()`.
+ObserverWorkspace = tuple[
+    FloatArray, FloatArray, npt.NDArray[np.int64], FloatArray, FloatArray, FloatArray, npt.NDArray[np.int64]
+]
 
 # ---- observer workspace (`observer_workspace()`): scratch of the `*_into` kernels, no allocation per step ----
 # 6 x 6 matrix slots (a 5 x 5 or m x n block is a view of one).
@@ -146,7 +152,7 @@ _I_N = 2
 
 
 @njit
-def observer_workspace() -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray]:
+def observer_workspace() -> ObserverWorkspace:
     """Scratch of `predict_into` / `update_into` / `step`: (matrices (20, 6, 6), vectors (17, 6),
     ints (2, 6), and the integrator workspace rows, M, J, piv of `integrator.workspace()`).
 
@@ -205,13 +211,13 @@ def predict_into(
     pin_fault: bool,
     Xout: FloatArray,
     P: FloatArray,
-    w: tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray],
+    w: ObserverWorkspace,
 ) -> int:
     """`predict` into Xout (6,), P (6, 6) (neither may be X or Ps) with a workspace (`observer_workspace`).
 
     Returns the status; where it is not STATUS_OK, Xout and P hold nothing meaningful."""
     wm, wv, _wi, ws, Mw, Jw, piv = w
-    ws[W_KEY, 2] = 0.0  # a fresh model cache, as a fresh integrator workspace has
+    forget_evaluation(ws)
     h = dt / substeps
     hg = h * GAMMA
     x = wv[_V_X, :NXP]
@@ -527,7 +533,7 @@ def update_into(
     Pout: FloatArray,
     nu_si: FloatArray,
     S_si: FloatArray,
-    w: tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray],
+    w: ObserverWorkspace,
 ) -> tuple[float, int, int]:
     """`update` into Xout (6,), Pout (6, 6) (neither may be X or Ps), nu_si (4,), S_si (4, 4) with a
     workspace (`observer_workspace`). Returns (nis, dof, status); where status != 0, Xout and Pout hold
@@ -749,7 +755,7 @@ def step(
     S: FloatArray,
     used: np.ndarray,
     reason: np.ndarray,
-    w: tuple[FloatArray, FloatArray, np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray],
+    w: ObserverWorkspace,
 ) -> tuple[float, int, int]:
     """One observer step: screen y_k, predict over [t_{k-1}, t_k] with the held input (valve `mode`, 0 = hold),
     update (the calibration bounds as in `update`).

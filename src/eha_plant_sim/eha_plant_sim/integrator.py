@@ -133,6 +133,13 @@ def workspace() -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
 
 
 @njit
+def forget_evaluation(ws: FloatArray) -> None:
+    """Invalidate the workspace's cached model evaluation: the next `eval_into` computes, as with a fresh
+    `workspace()` (a reused workspace then gives bit for bit what a fresh one gives)."""
+    ws[W_KEY, 2] = 0.0
+
+
+@njit
 def same_point(a: FloatArray, b: FloatArray) -> bool:
     """a and b (5,) hold the same doubles bit for bit (signed zeros told apart; NaN never matches)."""
     same = True

@@ -40,7 +40,7 @@ import numpy.typing as npt
 
 from eha_common.jit import njit
 from eha_observer import bank, kernels
-from eha_plant_sim.integrator import W_KEY, workspace, zoh_step_into
+from eha_plant_sim.integrator import forget_evaluation, workspace, zoh_step_into
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -178,13 +178,12 @@ GF_N = 2
 
 
 # Scratch of the observer and bank steps, allocated once per loop (kernels.observer_workspace, bank_workspace).
-ObserverWorkspace = tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray]
 # (workspace, X, Ps, P (SI), nu, S, used, reason): kernels.step's outputs.
 ObserverScratch = tuple[
-    ObserverWorkspace, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray, IntArray
+    kernels.ObserverWorkspace, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray, IntArray
 ]
-# (bank workspace, z (3, 4), used (4,), status (3,)): bank.bank_step's outputs.
-BankScratch = tuple[tuple[ObserverWorkspace, FloatArray, FloatArray, IntArray], FloatArray, BoolArray, IntArray]
+# (bank workspace, z (3, 4), used (4,), status (3,), reason (4,)): bank.bank_step's outputs and screen's reasons.
+BankScratch = tuple[bank.BankWorkspace, FloatArray, BoolArray, IntArray, IntArray]
 
 
 @njit
@@ -204,8 +203,14 @@ def observer_scratch() -> ObserverScratch:
 
 @njit
 def bank_scratch() -> BankScratch:
-    """Scratch of `isolator_step`: a `bank.bank_workspace()` and the outputs of `bank.bank_step`."""
-    return bank.bank_workspace(), np.empty((NM, NY)), np.zeros(NY, dtype=np.bool_), np.zeros(NM, dtype=np.int64)
+    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step` and a reason row."""
+    return (
+        bank.bank_workspace(),
+        np.empty((NM, NY)),
+        np.zeros(NY, dtype=np.bool_),
+        np.zeros(NM, dtype=np.int64),
+        np.zeros(NY, dtype=np.int64),
+    )
 
 
 @njit
@@ -574,7 +579,7 @@ def isolator_step(
     statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
     bw: `bank_scratch()`.
     """
-    bank_w, z, used, status = bw
+    bank_w, z, used, status, reason = bw
     dropout = iso_f[IF_DROPOUT]
     for c in range(NY):
         statistic_out[c] = math.nan
@@ -582,7 +587,7 @@ def isolator_step(
         if k_est == 0 or not synced[0]:  # the main observer (re-)initialised: start from its state
             _isolator_sync(X, Ps, Xb, Psb, blind, latched, gp, gn, gv, zprev)
             synced[0] = True
-            kernels.screen_into(y, valid, limits, used, bank_w[3])
+            kernels.screen_into(y, valid, limits, used, reason)
         else:
             mode = 0 if hold else (1 if voltage >= 0.0 else -1)  # integrator.mode_for(voltage, hold)
             bank.bank_step(
@@ -658,7 +663,7 @@ def isolator_step(
             # Python max(a, b, c); the statistics are finite and >= +0.0, so the order cannot matter.
             statistic_out[r] = max(gp[i, r] / h_mean, gn[i, r] / h_mean, gv[i, r] / h_var)
     else:
-        kernels.screen_into(y, valid, limits, used, bank_w[3])
+        kernels.screen_into(y, valid, limits, used, reason)
         _count_nodata(nodata, used, valid)
     for c in range(NY):
         isolated_out[c] = latched[c]
@@ -1137,7 +1142,7 @@ def closed_loop_kernel(
             if not math.isfinite(u):
                 return STATUS_NONFINITE_COMMAND, k
             mode = 1 if u >= 0.0 else -1
-            pws[W_KEY, 2] = 0.0  # zoh_step_kernel's fresh workspace: no cached model evaluation
+            forget_evaluation(pws)  # as zoh_step_kernel's fresh workspace
             zoh_step_into(x, u, mode, dt, substeps, p_plant, xn, pws, pM, pJ, ppiv)
             for i in range(5):
                 if not math.isfinite(xn[i]):
