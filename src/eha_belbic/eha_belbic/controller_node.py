@@ -41,7 +41,7 @@ from eha_belbic import config
 from eha_belbic.belbic import Belbic
 from eha_belbic.controller import PositionController
 from eha_belbic.references import AnyReference, build_reference, reference_section
-from eha_common import topics
+from eha_common import messages, topics
 from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
 from eha_common.ros_main import spin_node
@@ -196,19 +196,13 @@ class ControllerNode(Node):
                 f"{reference!r}; command held at {out.command:.3f} V",
                 throttle_duration_sec=2.0,
             )
-        cmd = JointState()
-        cmd.header = msg.header
-        cmd.name = [topics.PUMP_MOTOR]
-        cmd.effort = [out.command]
+        cmd = messages.joint_state(msg.header, [topics.PUMP_MOTOR], effort=(out.command,))
         self._command_pub.publish(cmd)
         self.published += 1
         self._cached = cmd
         self._last_stamp = stamp
         if self._publish_signals:
-            sig = JointState()
-            sig.header = msg.header
-            sig.name = list(self.controller.signal_names)
-            sig.position = list(out.signals)
+            sig = messages.joint_state(msg.header, list(self.controller.signal_names), out.signals)
             self._signals_pub.publish(sig)
 
     def _log_stale_change(self, was_stale: bool, stamp: int) -> None:
@@ -232,10 +226,8 @@ class ControllerNode(Node):
         was_stale = self.controller.stale
         out = self.controller.mark_stale()
         self._log_stale_change(was_stale, self._last_stamp or 0)
-        cmd = JointState()
-        cmd.header = self._cached.header  # the last sample answered: the plant takes it as a repeated answer
-        cmd.name = [topics.PUMP_MOTOR]
-        cmd.effort = [out.command]
+        # The last sample's header: the plant takes it as a repeated answer.
+        cmd = messages.joint_state(self._cached.header, [topics.PUMP_MOTOR], effort=(out.command,))
         self._command_pub.publish(cmd)
         self._cached = cmd  # a late duplicate of that stamp must not bring the old command back
         self._last_zero_wall = now

@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from eha_common import topics
+from eha_common import messages, topics
 from eha_common.errors import ParameterError
 from eha_common.input_guard import InputGuard, untagged
 from eha_common.matched import matched_subscriptions
@@ -200,16 +200,13 @@ class FtcSwitchNode(Node):
             estimate_velocity=est.velocity if est is not None else None,
             fault_age=req.fault_age,
         )
-        feedback = JointState()
-        feedback.header.stamp.sec = req.stamp_ns // 1_000_000_000
-        feedback.header.stamp.nanosec = req.stamp_ns % 1_000_000_000
-        feedback.header.frame_id = req.frame_id
-        feedback.name = [topics.PISTON]
+        position: tuple[float, ...] = ()
         if sel.position is not None and math.isfinite(sel.position):  # never forward a non-finite value
-            feedback.position = [sel.position]
+            position = (sel.position,)
             self._published += 1
         else:
             self._empty += 1  # no position: "no feedback for this sample" (the controller holds, then stops)
+        feedback = messages.joint_state(messages.header(req.stamp_ns, req.frame_id), [topics.PISTON], position)
         self._feedback_pub.publish(feedback)
         self.matcher.record(req.stamp_ns, (feedback, sel))
         self._last_selection = sel

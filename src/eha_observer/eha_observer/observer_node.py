@@ -39,7 +39,7 @@ from scipy.stats import chi2
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool, String
 
-from eha_common import topics
+from eha_common import messages, topics
 from eha_common.command_guard import CommandGuard, CommandStatus
 from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
@@ -61,10 +61,6 @@ HARDWARE_ID = "eha_observer"
 INPUTS = ("position", "p1", "p_head", "p_rod", "command")  # input streams watched for silence
 INPUT_TOPICS = (topics.POSITION, *topics.PRESSURES, topics.COMMAND)
 _POLL_MIN = 0.001  # s (wall): shortest period of the timeout poll
-
-
-def _stamp(ns: int) -> Time:
-    return Time(sec=ns // _NS, nanosec=ns % _NS)
 
 
 def _stamp_ns(t: Time) -> int:
@@ -292,23 +288,15 @@ class ObserverNode(Node):
     def _messages(
         self, stamp_ns: int, est: Estimate, flag: bool, usable: bool = True
     ) -> tuple[JointState, JointState, JointState, Bool]:
-        stamp = _stamp(stamp_ns)
         x = est.state
-        e = JointState()
-        e.header.stamp = stamp
-        e.name = [topics.PISTON]
-        if usable:  # an unusable estimate goes out without values: "no estimate for this sample"
-            e.position = [float(x[1])]
-            e.velocity = [float(x[0])]
-        pr = JointState()
-        pr.header.stamp = stamp
-        pr.name = list(PRESSURE_NAMES)
-        pr.position = [float(x[2]), float(x[3]), float(x[4])]
-        f = JointState()
-        f.header.stamp = stamp
-        f.name = list(FAULT_NAMES)
-        f.position = [float(x[5]), 1.0 if flag else 0.0, float(est.nis)]
-        return e, pr, f, Bool(data=bool(flag))
+        # An unusable estimate goes out without values: "no estimate for this sample".
+        position, velocity = ((float(x[1]),), (float(x[0]),)) if usable else ((), ())
+        e = messages.joint_state(messages.header(stamp_ns), [topics.PISTON], position, velocity)
+        pressures = (float(x[2]), float(x[3]), float(x[4]))
+        pr = messages.joint_state(messages.header(stamp_ns), list(PRESSURE_NAMES), pressures)
+        fault = (float(x[5]), 1.0 if flag else 0.0, float(est.nis))
+        f = messages.joint_state(messages.header(stamp_ns), list(FAULT_NAMES), fault)
+        return e, pr, f, messages.boolean(bool(flag))
 
     def _send(self, msgs: tuple[JointState, JointState, JointState, Bool]) -> None:
         self._pub_estimate.publish(msgs[0])
@@ -423,12 +411,13 @@ class ObserverNode(Node):
 
     def _publish_isolation(self, stamp_ns: int, iso: IsolationOutput) -> None:
         """ISOLATION every sample (cached for re-publishing) and ISOLATED_SENSORS when the set changes."""
-        m = JointState()
-        m.header.stamp = _stamp(stamp_ns)
-        m.name = list(topics.ISOLATION_NAMES)
-        m.position = [1.0 if b else 0.0 for b in iso.isolated]
-        m.velocity = [float(v) for v in iso.residual]
-        m.effort = [float(v) for v in iso.statistic]
+        m = messages.joint_state(
+            messages.header(stamp_ns),
+            list(topics.ISOLATION_NAMES),
+            [1.0 if b else 0.0 for b in iso.isolated],
+            [float(v) for v in iso.residual],
+            [float(v) for v in iso.statistic],
+        )
         self._iso_cache[stamp_ns] = m
         while len(self._iso_cache) > CACHE:
             self._iso_cache.popitem(last=False)

@@ -46,7 +46,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
-from eha_common import topics
+from eha_common import messages, topics
 from eha_common.command_guard import CommandGuard, CommandStatus
 from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
@@ -64,10 +64,6 @@ _NS = 1_000_000_000
 _WATCHDOG_PERIOD = 0.005  # s (wall): resolution of the lockstep republish timeout
 _HARDWARE_ID = "eha_plant_sim"
 _PRESSURE_FRAMES = ("eha_p1", "eha_p_head", "eha_p_rod")
-
-
-def _stamp(ns: int) -> Time:
-    return Time(sec=ns // _NS, nanosec=ns % _NS)
 
 
 def _stamp_ns(t: Time) -> int:
@@ -207,28 +203,23 @@ class PlantSimNode(Node):
         stamp_ns = self._sample_stamp_ns(sample.k)
         # A command answers a published sample: one stamped later is no answer (eha_common.stamp_gate horizon).
         self.input_guard.gate.bound(topics.COMMAND, stamp_ns)
-        stamp = _stamp(stamp_ns)
         if self._pub_clock is not None:
-            self._pub_clock.publish(ClockMsg(clock=stamp))
+            self._pub_clock.publish(messages.clock(stamp_ns))
         if sample.valid[0]:
-            msg = JointState()
-            msg.header.stamp = stamp
-            msg.name = [topics.PISTON]
-            msg.position = [sample.position]
-            self._pub_position.publish(msg)
+            self._pub_position.publish(
+                messages.joint_state(messages.header(stamp_ns), [topics.PISTON], (sample.position,))
+            )
         readings = (sample.p1, sample.p_head, sample.p_rod)
         for i in range(3):
             if sample.valid[i + 1]:
-                p = FluidPressure()
-                p.header.stamp = stamp
-                p.header.frame_id = _PRESSURE_FRAMES[i]
-                p.fluid_pressure = readings[i]
-                p.variance = float(self._variances[i + 1])
-                self._pub_pressures[i].publish(p)
-        truth = JointState()
-        truth.header.stamp = stamp
-        truth.name = list(topics.TRUTH_NAMES)
-        truth.position = [*(float(v) for v in sample.truth), sample.position_fault]
+                header = messages.header(stamp_ns, _PRESSURE_FRAMES[i])
+                variance = float(self._variances[i + 1])
+                self._pub_pressures[i].publish(messages.fluid_pressure(header, readings[i], variance))
+        truth = messages.joint_state(
+            messages.header(stamp_ns),
+            list(topics.TRUTH_NAMES),
+            [*(float(v) for v in sample.truth), sample.position_fault],
+        )
         self._pub_truth.publish(truth)
 
     def _publish_applied(self) -> None:
@@ -238,11 +229,9 @@ class PlantSimNode(Node):
         sensor readings (overruns), so an observer can predict over every interval with what was applied.
         """
         volts, hold = self._sim.applied_input
-        msg = JointState()
-        msg.header.stamp = _stamp(self._sample_stamp_ns(self._sim.k))
-        msg.name = list(topics.APPLIED_NAMES)
-        msg.effort = [float(volts), 1.0 if hold else 0.0]
-        self._pub_applied.publish(msg)
+        header = messages.header(self._sample_stamp_ns(self._sim.k))
+        effort = (float(volts), 1.0 if hold else 0.0)
+        self._pub_applied.publish(messages.joint_state(header, list(topics.APPLIED_NAMES), effort=effort))
 
     def _advance(self, voltage: float, hold: bool = False) -> bool:
         """Step the plant one period (`hold`: 0 V, all valves closed); False (and stop) on an integration failure."""
@@ -603,7 +592,7 @@ class PlantSimNode(Node):
         status.values.append(matched_subscriptions(self))
         arr = DiagnosticArray()
         stamp_ns = self._sample_stamp_ns(self._sim.k) if self._lockstep else self._system.now().nanoseconds
-        arr.header.stamp = _stamp(stamp_ns)
+        arr.header.stamp = messages.stamp(stamp_ns)
         arr.status = [status, self.input_guard.status()]
         self._pub_diag.publish(arr)
 
