@@ -197,6 +197,15 @@ def cusum_update(
 
 
 @njit
+def count_nodata(nodata: IntArray, used: BoolArray, valid: BoolArray) -> None:
+    """Consecutive samples without a usable reading, per sensor, in place: 0 where used, else one more. A sample
+    of which nothing arrived at all (valid all False) leaves the counts as they are (SensorIsolator)."""
+    if valid.any():
+        for c in range(nodata.shape[0]):
+            nodata[c] = 0 if used[c] else nodata[c] + 1
+
+
+@njit
 def decide(
     g_pos: FloatArray,
     g_neg: FloatArray,

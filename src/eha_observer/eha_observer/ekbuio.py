@@ -233,7 +233,7 @@ class Ekbuio:
     def normalized_trace(self, P: FloatArray | None = None) -> float:
         """tr(N^-1 P N^-1) of P (default: the current covariance), dimensionless (module docstring)."""
         cov = self.covariance if P is None else P
-        return float(np.diagonal(cov) @ self._inv_norm2)
+        return float(kernels.covariance_health(np.ascontiguousarray(cov, dtype=np.float64), self._inv_norm2)[0])
 
     def calibrating_at(self, k: int) -> bool:
         return k < self._cal_steps
@@ -403,11 +403,11 @@ class Ekbuio:
             raise ObserverError(f"prediction to sample {k} failed (non-finite state) from {self._X!r}, {voltage!r} V")
         if st != kernels.STATUS_OK:
             raise ObserverError(f"innovation covariance not positive definite at sample {k}")
-        trace = float(np.diagonal(P) @ self._inv_norm2)
-        if not trace <= self._max_trace or not np.isfinite(P).all():  # `not <=` is also True for NaN
+        trace, finite = kernels.covariance_health(P, self._inv_norm2)
+        if not trace <= self._max_trace or not finite:  # `not <=` is also True for NaN
             raise CovarianceError(
                 f"covariance diverged at sample {k}: normalised trace {trace:.4g} (bound {self._max_trace:g}"
-                f"{', non-finite entries' if not np.isfinite(P).all() else ''})"
+                f"{', non-finite entries' if not finite else ''})"
             )
         self._X, self._Ps, self._k = X, Ps, k
         return Estimate(k, X, P, nu, S, float(nis), int(dof), used, cal)

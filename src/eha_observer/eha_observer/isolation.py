@@ -50,6 +50,7 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 MEMBER_ROWS: tuple[int, ...] = (Y_P1, Y_PH, Y_PR)  # member i is blind to this measurement row
+_NAN_ROW = np.full(NY, np.nan)  # copied for the per-sample outputs (cheaper than np.full)
 SENSORS: tuple[str, ...] = CHANNELS  # ('position', 'p1', 'p_head', 'p_rod'), measurement row order
 REASON_NAMES: dict[int, str] = {
     bank.REASON_NONE: "",
@@ -180,7 +181,7 @@ class SensorIsolator:
 
     @property
     def any_ignored(self) -> bool:
-        return bool(self._latched.any())
+        return bool(np.count_nonzero(self._latched))
 
     def clear(self) -> None:
         """Forget everything (stream restart): no isolation, the bank re-syncs on the next sample."""
@@ -226,8 +227,8 @@ class SensorIsolator:
         cfg = self._config
         newly: list[int] = []
         reason = np.zeros(NY, dtype=np.int64)
-        residual = np.full(NY, np.nan)
-        statistic = np.full(NY, np.nan)
+        residual = _NAN_ROW.copy()
+        statistic = _NAN_ROW.copy()
         if cfg.enabled:
             if est.k == 0 or not self._synced:  # the main observer (re-)initialised: start from its state
                 X0, P0 = observer.scaled_state()
@@ -253,7 +254,7 @@ class SensorIsolator:
                     status,
                     self._workspace,
                 )
-                if status.any():  # a member failed: it restarts from the main observer's state
+                if np.count_nonzero(status):  # a member failed: it restarts from the main observer's state
                     self.member_failures += int(np.count_nonzero(status))
                     X0, P0 = observer.scaled_state()
                     for failed in np.flatnonzero(status):
@@ -317,8 +318,7 @@ class SensorIsolator:
         """Consecutive samples without a usable reading, per sensor. A sample of which nothing arrived at all
         (a realtime plant that overran, a transport gap: every channel missing at once) is no sensor's fault
         and leaves the counts as they are; a dropout is one sensor missing while the others report."""
-        if valid.any():
-            self._nodata = np.where(used, 0, self._nodata + 1)
+        bank.count_nodata(self._nodata, used, valid)
 
     def _isolate(self, observer: Ekbuio, row: int, why: int, k: int) -> None:
         """Latch `row` and reconfigure: main observer and members take the state of the member blind to it."""

@@ -697,6 +697,20 @@ REASON_OUT_OF_RANGE = 3
 
 
 @njit
+def covariance_health(P: FloatArray, inv_norm2: FloatArray) -> tuple[float, bool]:
+    """(normalised trace sum_i P_ii inv_norm2_i, every entry finite) of an SI covariance P (6, 6), for the
+    divergence check after each step (Ekbuio.step and its fused twin). The trace is summed in index order."""
+    trace = 0.0
+    finite = True
+    for i in range(NXA):
+        trace += P[i, i] * inv_norm2[i]
+        for j in range(NXA):
+            if not math.isfinite(P[i, j]):
+                finite = False
+    return trace, finite
+
+
+@njit
 def screen(y: FloatArray, valid: np.ndarray, limits: FloatArray) -> tuple[np.ndarray, np.ndarray]:
     """Rows of y (4,) usable in the update and why not: limits = [x_min, x_max, p_min, p_max] (m, Pa).
 

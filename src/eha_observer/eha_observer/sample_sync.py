@@ -33,6 +33,7 @@ Rules (`poll` / `add_*` return the actions to take, in order):
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -76,10 +77,15 @@ REPEAT_GRACE_S = 0.02  # s (wall) after a repeated part before the missing parts
 COMMAND_TIMEOUT_S = 5.0  # s (wall) lockstep: a sample waits this long for the command stamped t_(k-1)
 
 
+_NO_VALUES = np.full(NCH, np.nan)
+_NONE_PRESENT = np.zeros(NCH, dtype=np.bool_)
+
+
 @dataclass
 class _Pending:
-    values: FloatArray = field(default_factory=lambda: np.full(NCH, np.nan))
-    present: BoolArray = field(default_factory=lambda: np.zeros(NCH, dtype=np.bool_))
+    values: FloatArray = field(default_factory=_NO_VALUES.copy)
+    present: BoolArray = field(default_factory=_NONE_PRESENT.copy)
+    count: int = 0  # parts present (present.sum(), kept as the parts come: read for every poll)
     first_wall: float = math.inf
     repeated: bool = False
     repeated_wall: float = math.inf  # wall time the first repeated part arrived
@@ -129,6 +135,7 @@ class SampleAssembler:
         self._next: int | None = None  # index of the next sample to process (None: not initialised)
         self._pending: dict[int, _Pending] = {}
         self._commands: OrderedDict[int, float] = OrderedDict()
+        self._commands_ordered = True  # the keys of _commands increase in its order (pruned from the front)
         self._done: OrderedDict[int, float] = OrderedDict()  # processed index -> wall time of last republish
         self._last_voltage: float | None = None
         self._applied: dict[int, tuple[float, bool]] = {}  # sample index -> (V, hold) over [t_{k-1}, t_k]
@@ -175,9 +182,12 @@ class SampleAssembler:
             self.counters.stale += 1
             return []
         p = self._pending.setdefault(k, _Pending())
-        if p.present[channel] and not p.repeated:
-            p.repeated = True
-            p.repeated_wall = now
+        if p.present[channel]:
+            if not p.repeated:
+                p.repeated = True
+                p.repeated_wall = now
+        else:
+            p.count += 1
         p.values[channel] = value
         p.present[channel] = True
         p.first_wall = min(p.first_wall, now)
@@ -188,6 +198,8 @@ class SampleAssembler:
         k = self._index(stamp_ns)
         if self._next is not None and k > self._next + self.max_gap:
             return []  # a sensor part will restart the stream; a command alone does not
+        if k not in self._commands and self._commands and k < next(reversed(self._commands)):
+            self._commands_ordered = False
         self._commands[k] = float(voltage)
         self._last_voltage = float(voltage)
         while len(self._commands) > 4 * CACHE:
@@ -242,6 +254,19 @@ class SampleAssembler:
             return best[1], True
         return (self._last_voltage if self._last_voltage is not None else 0.0), True
 
+    def _prune_commands(self, below: int) -> None:
+        """Forget the commands of samples before `below`: from the front while the keys are in order (every
+        sample in steady state, O(1)), by a scan once a command came out of order."""
+        commands = self._commands
+        if self._commands_ordered:
+            while commands and next(iter(commands)) < below:
+                commands.popitem(last=False)
+            return
+        for old in [i for i in commands if i < below]:
+            del commands[old]
+        keys = list(commands)
+        self._commands_ordered = all(a < b for a, b in itertools.pairwise(keys))
+
     def poll(self, now: float) -> list[Action]:
         """Process whatever is ready at wall time `now` (also call it periodically for the timeouts)."""
         out: list[Action] = []
@@ -267,7 +292,7 @@ class SampleAssembler:
                 self.counters.predict_only += 1
                 catch_up = not self.lockstep
                 self.counters.catch_up += int(catch_up)
-            complete = bool(p.present.all()) and (initialise or not self._applied_seen or n in self._applied)
+            complete = p.count == NCH and (initialise or not self._applied_seen or n in self._applied)
             has_command = initialise or not self.lockstep or (n - 1) in self._commands
             # A re-published sample brings all four parts: give its missing part `repeat_grace` (parameter
             # sample_repeat_grace) to arrive (the repeat of a part we hold can come first), so a part lost in
@@ -285,18 +310,13 @@ class SampleAssembler:
                 self.counters.commands_missing += 1
             if hold:
                 self.counters.hold_samples += 1
-            self.counters.dropouts += int(NCH - p.present.sum()) if p.present.any() else 0
+            self.counters.dropouts += NCH - p.count if p.count else 0
             self._pending.pop(n, None)
             self._next = n + 1
             self._done[n] = -math.inf
             while len(self._done) > CACHE:
                 self._done.popitem(last=False)
-            for old in [i for i in self._commands if i < n - 2 * CACHE]:
-                del self._commands[old]
+            self._prune_commands(n - 2 * CACHE)
             for old in [i for i in self._applied if i <= n]:
                 del self._applied[old]
-            out.append(
-                Process(
-                    n, self.stamp_of(n), p.values.copy(), p.present.copy(), voltage, missing, initialise, hold, catch_up
-                )
-            )
+            out.append(Process(n, self.stamp_of(n), p.values, p.present, voltage, missing, initialise, hold, catch_up))

@@ -190,3 +190,38 @@ def test_lockstep_ignores_the_applied_input() -> None:
     sa.add_command(0, 2.5, 0.0)
     out = _all(sa, 1, 0.0)
     assert out[0].voltage == 2.5 and not out[0].hold
+
+
+def test_old_commands_are_forgotten_in_and_out_of_order() -> None:
+    """After sample n the commands of samples < n - 2 CACHE are gone, whatever order they came in (and at most
+    4 CACHE are kept, the first received going first); the rest, and the command each sample is processed
+    with, are what a fresh scan of everything received gives."""
+    from eha_observer.sample_sync import CACHE
+
+    rng = np.random.default_rng(3)
+    for shuffled in (False, True):
+        sa = SampleAssembler(MS, lockstep=False, timeout=1.0)
+        received: dict[int, float] = {}
+        n_samples = 6 * CACHE
+        order = list(range(n_samples))
+        if shuffled:  # commands up to 40 samples out of order, some of them repeated
+            order = sorted(order, key=lambda i: i + rng.uniform(0, 40))
+            order += [int(i) for i in rng.choice(n_samples, size=30)]
+        it = iter(order)
+        for k in range(n_samples):
+            for _ in range(1 + int(shuffled)):  # shuffled: ahead of the samples, as a late ring can be
+                c = next(it, None)
+                if c is not None:
+                    received[c] = 0.01 * c
+                    while len(received) > 4 * CACHE:  # the assembler's bound: the first received goes
+                        del received[next(iter(received))]
+                    sa.add_command(c * MS, 0.01 * c, 0.0)
+            out = [a for a in _all(sa, k, 0.0) if isinstance(a, Process)]
+            assert [a.k for a in out] == [k]
+            kept = {i: v for i, v in received.items() if i >= k - 2 * CACHE}
+            assert dict(sa._commands) == kept, (shuffled, k)
+            received = kept
+            if k:
+                earlier = [i for i in kept if i <= k - 1]
+                expected = kept[max(earlier)] if earlier else 0.0
+                assert out[0].voltage == expected

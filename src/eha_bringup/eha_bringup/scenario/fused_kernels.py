@@ -412,16 +412,8 @@ def observer_step(
     )
     if st != kernels.STATUS_OK:
         return False
-    # Health check (Ekbuio.step): normalised trace of P (SI) and finiteness. The trace is summed in index
-    # order; numpy's dot may order the 6 products differently, which can move the trace by an ulp: the
-    # decision differs only for a trace within ~1e-14 relative of the bound.
-    trace = 0.0
-    finite = True
-    for i in range(NXA):
-        trace += P[i, i] * inv_norm2[i]
-        for j in range(NXA):
-            if not math.isfinite(P[i, j]):
-                finite = False
+    # Health check (Ekbuio.step, the same kernel): normalised trace of P (SI) and finiteness.
+    trace, finite = kernels.covariance_health(P, inv_norm2)
     if not trace <= obs_f[OF_MAX_TRACE] or not finite:
         return False
     X[:] = Xn
@@ -633,7 +625,7 @@ def isolator_step(
             bank.cusum_update(
                 z, zprev, gp, gn, gv, iso_f[IF_MEAN_SHIFT], iso_f[IF_CLIP], iso_f[IF_LOG_LAMBDA], iso_f[IF_INV_LAMBDA]
             )
-        _count_nodata(nodata, used, valid)
+        bank.count_nodata(nodata, used, valid)
         found, _why = bank.decide(
             gp, gn, gv, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], iso_f[IF_CONSISTENCY], rows, latched
         )
@@ -664,20 +656,12 @@ def isolator_step(
             statistic_out[r] = max(gp[i, r] / h_mean, gn[i, r] / h_mean, gv[i, r] / h_var)
     else:
         kernels.screen_into(y, valid, limits, used, reason)
-        _count_nodata(nodata, used, valid)
+        bank.count_nodata(nodata, used, valid)
     for c in range(NY):
         isolated_out[c] = latched[c]
     if flag or nodata[0] >= dropout:
         isolated_out[0] = True
     statistic_out[0] = abs(d) / iso_f[IF_KAPPA] if math.isfinite(d) else math.inf
-
-
-@njit
-def _count_nodata(nodata: IntArray, used: BoolArray, valid: BoolArray) -> None:
-    """SensorIsolator._count_nodata: a sample of which nothing arrived leaves the counts as they are."""
-    if valid.any():
-        for c in range(NY):
-            nodata[c] = 0 if used[c] else nodata[c] + 1
 
 
 @njit
