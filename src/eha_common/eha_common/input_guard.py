@@ -92,12 +92,15 @@ class TaggedPublisher:
         self.suffix = TAG_SEP + self.gid if self.gid else ""
         self.topic_name = self.publisher.topic_name
         self._tags = hasattr(msg_type, "header") or "header" in getattr(msg_type, "__slots__", ())
+        self._tagging = bool(self._tags and self.suffix)
 
     def tag(self, msg: Any) -> Any:
-        if self._tags and self.suffix:
+        if self._tagging:
             head = msg.header
-            base = split_tag(head.frame_id)[0]
-            head.frame_id = base + self.suffix
+            frame = head.frame_id
+            if TAG_SEP in frame:  # a frame tagged already (a forwarded header): replace the tag
+                frame = split_tag(frame)[0]
+            head.frame_id = frame + self.suffix
         return msg
 
     def publish(self, msg: Any) -> None:

@@ -512,5 +512,5 @@ class FaultInjector:
                 self._held[c] = None
             out[c] = y
         self._last = out
-        valid = ~np.array(dropped, dtype=np.bool_)
+        valid = ~np.array(dropped, dtype=np.bool_) if any(dropped) else ALL_VALID
         return FaultedReading(out, valid, tuple(active))

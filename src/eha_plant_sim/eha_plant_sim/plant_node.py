@@ -218,7 +218,7 @@ class PlantSimNode(Node):
         truth = messages.joint_state(
             messages.header(stamp_ns),
             list(topics.TRUTH_NAMES),
-            [*(float(v) for v in sample.truth), sample.position_fault],
+            [*sample.truth.tolist(), sample.position_fault],
         )
         self._pub_truth.publish(truth)
 

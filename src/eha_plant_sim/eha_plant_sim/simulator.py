@@ -306,7 +306,7 @@ class PlantSimulator:
         if self._sample is None or self._sample.k != self._k:
             self.measure()  # keep the noise stream aligned with the sample index
         xn = zoh_step_kernel(self._x, v, mode_for(v, hold), self.dt, self.config.substeps, self._p)
-        if not np.isfinite(xn).all():
+        if not all(math.isfinite(s) for s in xn.tolist()):
             raise IntegrationError(f"non-finite plant state after sample {self._k} with {v!r} V from {self._x!r}")
         self._x = xn
         self._k += 1
