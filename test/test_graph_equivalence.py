@@ -97,6 +97,32 @@ def test_lockstep_graph_equals_inprocess(
     np.testing.assert_array_equal(graph.flag, ref.flag)
     # The fault really happened and was flagged within the run.
     assert ref.flag[ref.t >= 2.6].any() and not ref.flag[ref.t < 2.6].any()
+    # Every recorded message carries the tag of the writer that published it (docs/security.md): one tag per
+    # topic, a different one for each writer. (The composed bus records the published objects themselves: a
+    # header shared between two messages would carry the last writer's tag in both.)
+    tags = _recorded_writer_tags(tmp_path / "run")
+    assert {"/eha/ftc/feedback", "/eha/command", "/eha/controller/signals", "/eha/sensors/position"} <= set(tags)
+    for topic, seen in tags.items():
+        assert len(seen) == 1, f"{topic}: tags {sorted(seen)}"
+    writers = [next(iter(seen)) for seen in tags.values()]
+    assert len(set(writers)) == len(writers), tags
+
+
+def _recorded_writer_tags(run_dir: Path) -> dict[str, set[str]]:
+    """topic -> the writer tags (header.frame_id after '#') of its recorded messages, for the tagged /eha topics."""
+    from rosbags.highlevel import AnyReader
+
+    from eha_common.input_guard import split_tag
+
+    (bag,) = {p.parent for p in run_dir.rglob("metadata.yaml")}
+    out: dict[str, set[str]] = {}
+    with AnyReader([bag]) as reader:
+        for conn, _t, raw in reader.messages():
+            if not conn.topic.startswith("/eha/") or "header" not in reader.typestore.fielddefs[conn.msgtype][1][0]:
+                continue
+            frame = reader.deserialize(raw, conn.msgtype).header.frame_id
+            out.setdefault(conn.topic, set()).add(str(split_tag(frame)[1]))
+    return out
 
 
 @pytest.mark.ros

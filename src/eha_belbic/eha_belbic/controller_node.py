@@ -42,7 +42,7 @@ from eha_belbic.belbic import Belbic
 from eha_belbic.controller import PositionController
 from eha_belbic.references import AnyReference, build_reference, reference_section
 from eha_common import messages, topics
-from eha_common.input_guard import InputGuard
+from eha_common.input_guard import InputGuard, untagged
 from eha_common.matched import matched_subscriptions
 from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
@@ -196,13 +196,17 @@ class ControllerNode(Node):
                 f"{reference!r}; command held at {out.command:.3f} V",
                 throttle_duration_sec=2.0,
             )
-        cmd = messages.joint_state(msg.header, [topics.PUMP_MOTOR], effort=(out.command,))
+        # The feedback sample's stamp and frame, each message its own header: the writer tag goes into the
+        # header, and the feedback message itself may still be read (the composed layout records it later).
+        frame = untagged(msg.header.frame_id)
+        cmd = messages.joint_state(messages.header(stamp, frame), [topics.PUMP_MOTOR], effort=(out.command,))
         self._command_pub.publish(cmd)
         self.published += 1
         self._cached = cmd
         self._last_stamp = stamp
         if self._publish_signals:
-            sig = messages.joint_state(msg.header, list(self.controller.signal_names), out.signals)
+            header = messages.header(stamp, frame)
+            sig = messages.joint_state(header, list(self.controller.signal_names), out.signals)
             self._signals_pub.publish(sig)
 
     def _log_stale_change(self, was_stale: bool, stamp: int) -> None:
@@ -226,8 +230,9 @@ class ControllerNode(Node):
         was_stale = self.controller.stale
         out = self.controller.mark_stale()
         self._log_stale_change(was_stale, self._last_stamp or 0)
-        # The last sample's header: the plant takes it as a repeated answer.
-        cmd = messages.joint_state(self._cached.header, [topics.PUMP_MOTOR], effort=(out.command,))
+        # The last sample's stamp and frame: the plant takes it as a repeated answer.
+        header = messages.header(stamp_ns(self._cached.header.stamp), untagged(self._cached.header.frame_id))
+        cmd = messages.joint_state(header, [topics.PUMP_MOTOR], effort=(out.command,))
         self._command_pub.publish(cmd)
         self._cached = cmd  # a late duplicate of that stamp must not bring the old command back
         self._last_zero_wall = now
