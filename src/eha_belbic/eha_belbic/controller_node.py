@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -292,7 +292,7 @@ class ControllerNode(Node):
             values["amygdala_weights"] = " ".join(f"{x:.6g}" for x in v)
             values["orbitofrontal_weights"] = " ".join(f"{x:.6g}" for x in w)
             values["command_integral_vs"] = f"{ctrl.core.command_integral:.6g}"
-        status.values = [KeyValue(key=k, value=str(val)) for k, val in values.items()]
+        status.values = [messages.key_value(k, str(val)) for k, val in values.items()]
         status.values.append(matched_subscriptions(self))
         array = DiagnosticArray(status=[status, self.input_guard.status()])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -27,7 +27,9 @@ Every subscription made through the guard runs, per message, before the node's c
    per burst (a burst ends at the next callback that returns normally), and the node carries on.
 
 The guard's status (`input guard: <node>`, `status()`) is the second status of each of the node's /diagnostics
-arrays; it is also published at once when a graph poll (every `GRAPH_POLL_S`) sees a new foreign publisher.
+arrays; it is also published at once when a graph poll sees a new foreign publisher. Each pinned topic is
+polled every `GRAPH_POLL_S`, one topic per timer event (a graph query costs ~50-100 us, all of a node's
+topics at once up to ~0.5 ms: in a paced loop that is taken from one period's room, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -46,13 +48,13 @@ from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
-from eha_common import topics
+from eha_common import messages, topics
 from eha_common.sources import TOLERANCE_KEY, expected_sources, qualified
 from eha_common.stamp_gate import NS_PER_S, StampGate, StampRules, Verdict
 
 TAG_SEP = "#"
 TAG_LEN = 32  # hex digits of a 16-byte GID
-GRAPH_POLL_S = 0.2  # s (wall) between graph polls for new publishers on the pinned topics
+GRAPH_POLL_S = 0.2  # s (wall) between two graph polls of a pinned topic for new publishers
 _REQUERY_S = 0.05  # s (wall): at most one graph query per topic this often for an unknown tag
 _MAX_FOREIGN_TAGS = 4096  # cached foreign tags (cleared when full)
 _UNKNOWN = "_NODE_NAME_UNKNOWN_"  # rmw's name for a writer whose node info has not arrived yet
@@ -165,8 +167,12 @@ class InputGuard:
         self._lockstep = lockstep
         self._trusted: dict[str, list[Callable[[Any], None]]] = {}  # topic -> callbacks without pinning (tests)
         self._diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        node.create_timer(GRAPH_POLL_S, self.protect("graph poll", self._poll_graph), clock=steady)
+        self._poll_order = list(self._pins.values())
+        self._poll_next = 0
+        if self._poll_order:
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            period = GRAPH_POLL_S / len(self._poll_order)
+            node.create_timer(period, self.protect("graph poll", self._poll_graph), clock=steady)
 
     # ---- set-up --------------------------------------------------------------------------------
     def create_publisher(self, msg_type: Any, topic: str, qos: QoSProfile | int) -> TaggedPublisher:
@@ -401,10 +407,12 @@ class InputGuard:
             self._report(pin.topic, name, "publishes on a ring topic")
 
     def _poll_graph(self) -> None:
-        before = {t: set(p.foreign_nodes) for t, p in self._pins.items()}
-        for pin in self._pins.values():
-            self._query(pin, force=True)
-        if any(p.foreign_nodes != before[t] for t, p in self._pins.items()):
+        """Query the next pinned topic in turn (round robin); publish the status at once on a new foreign node."""
+        pin = self._poll_order[self._poll_next]
+        self._poll_next = (self._poll_next + 1) % len(self._poll_order)
+        before = len(pin.foreign_nodes)
+        self._query(pin, force=True)
+        if len(pin.foreign_nodes) != before:  # foreign_nodes only grows
             self.publish_status()
 
     def _foreign(self, pin: _Pin, tag: str | None) -> bool:
@@ -485,7 +493,7 @@ class InputGuard:
         status = DiagnosticStatus(
             level=level, name=f"input guard: {self.node.get_name()}", message=message, hardware_id="eha"
         )
-        status.values = [KeyValue(key=k, value=v) for k, v in self.values().items()]
+        status.values = messages.key_values(self.values())
         return status
 
     def publish_status(self) -> None:

@@ -16,6 +16,8 @@ from __future__ import annotations
 from diagnostic_msgs.msg import KeyValue
 from rclpy.node import Node
 
+from eha_common import messages
+
 KEY = "matched_subscriptions"
 _PREFIX = "/eha/"  # the graph's own topics (not /rosout, /parameter_events, /diagnostics)
 
@@ -25,7 +27,7 @@ def matched_subscriptions(node: Node) -> KeyValue:
     pairs = sorted(
         (p.topic_name, p.get_subscription_count()) for p in node.publishers if p.topic_name.startswith(_PREFIX)
     )
-    return KeyValue(key=KEY, value=",".join(f"{t}={n}" for t, n in pairs))
+    return messages.key_value(KEY, ",".join(f"{t}={n}" for t, n in pairs))
 
 
 def parse_matched(value: str) -> dict[str, int]:

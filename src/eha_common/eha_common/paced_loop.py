@@ -28,11 +28,11 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from eha_common import topics
+from eha_common import messages, topics
 from eha_common.errors import ParameterError
 from eha_common.realtime import (
     NS_PER_S,
@@ -179,7 +179,7 @@ class PacedLoop:
         values = {"scope": "run" if final else "last second", **{k: f"{v:.4f}" for k, v in s.items()}}
         values["setup"] = self.setup.describe() if self.setup is not None else ""
         values["publish_failures"] = str(self.publish_failures)
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        status.values = messages.key_values(values)
         arr = DiagnosticArray(status=[status])
         now = time.time_ns()
         arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(now, NS_PER_S)

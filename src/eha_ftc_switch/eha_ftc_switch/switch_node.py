@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -277,7 +277,7 @@ class FtcSwitchNode(Node):
             "input_stops": self.inputs.stops,
             "input_publishers": ",".join(str(n) for n in publishers.values()),
         }
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        status.values = [messages.key_value(k, str(v)) for k, v in values.items()]
         status.values.append(matched_subscriptions(self))
         array = DiagnosticArray(status=[status, self.input_guard.status()])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from scipy.stats import chi2
@@ -392,7 +392,7 @@ class ObserverNode(Node):
         status.name = f"{self.get_name()}: EKBUIO sensor-fault observer"
         status.hardware_id = HARDWARE_ID
         status.message = message
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        status.values = messages.key_values(values)
         status.values.append(matched_subscriptions(self))
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -487,7 +487,7 @@ class ObserverNode(Node):
         st.name = f"{self.get_name()}: sensor-fault isolation (bank of EKBUIOs, GOS)"
         st.hardware_id = HARDWARE_ID
         st.message = message
-        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        st.values = messages.key_values(values)
         return st
 
 

@@ -38,7 +38,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -588,7 +588,7 @@ class PlantSimNode(Node):
         else:
             status.level = DiagnosticStatus.OK
             status.message = "running"
-        status.values = [KeyValue(key=k, value=v) for k, v in self.diagnostics().items()]
+        status.values = messages.key_values(self.diagnostics())
         status.values.append(matched_subscriptions(self))
         arr = DiagnosticArray()
         stamp_ns = self._sample_stamp_ns(self._sim.k) if self._lockstep else self._system.now().nanoseconds

@@ -53,6 +53,7 @@ from eha_common.sources import RING_SOURCES
 
 EHA_PREFIX = "/eha/"
 ALWAYS_RECORDED = ("/clock", "/diagnostics")
+_PUBLISHER_CHECKS_PER_SCAN = 2  # recorded topics whose publishers each discovery scan checks (in turn)
 
 
 def default_selection(topic: str) -> bool:
@@ -185,6 +186,7 @@ class BagRecorder:
         self._lock = threading.Lock()
         self._defs = _Definitions()
         self._recordings: dict[str, TopicRecording] = {}
+        self._check_next = 0  # round robin of the publisher QoS checks (_check_some_publishers)
         self._skipped: dict[str, str] = {}
         self._warned: set[str] = set()
         self._closed = False
@@ -265,9 +267,10 @@ class BagRecorder:
         if self._closed:
             return []
         added = []
+        recorded = []
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self._recordings:
-                self._check_new_publishers(topic)
+                recorded.append(topic)
                 continue
             if topic in self._skipped or not self._selected(topic):
                 continue
@@ -283,7 +286,19 @@ class BagRecorder:
                 continue
             if self._subscribe(topic, types[0], [i.qos_profile for i in infos], infos[0].topic_type_hash):
                 added.append(topic)
+        self._check_some_publishers(recorded)
         return added
+
+    def _check_some_publishers(self, recorded: list[str]) -> None:
+        """The publisher QoS check of a few recorded topics per scan, in turn: a graph query costs ~50-100 us
+        and a scan of every topic ~1-3 ms, which the composed realtime loop would take from one period."""
+        if not recorded:
+            return
+        n = min(_PUBLISHER_CHECKS_PER_SCAN, len(recorded))
+        first = self._check_next % len(recorded)
+        for i in range(n):
+            self._check_new_publishers(recorded[(first + i) % len(recorded)])
+        self._check_next = first + n
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped[topic] = why
