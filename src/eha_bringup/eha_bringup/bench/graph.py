@@ -13,7 +13,9 @@ graph composed and as 4 processes, read back from each run's bag:
     complete_share     samples 0..K (K the last recorded) with position, 3 pressures, the command and the truth
                        all in the bag (an overrunning tick publishes only the newest of the samples it steps)
 and the minimal ring in realtime (ring_plant on the same paced loop): its missed share is what the
-middleware alone allows. The machine is shared: compare figures as ratios within one run.
+middleware alone allows; and `cpu_noise_*` (eha_bringup.bench.cpu_noise): a 1 kHz loop of pure Python
+whose work per tick is the composed run's measured median, no ROS: what the machine alone allows that
+work. The machine is shared: compare figures as ratios within one run.
 """
 
 from __future__ import annotations
@@ -197,6 +199,8 @@ def bag_figures(bag: Path) -> dict[str, Any]:
         "overruns": int(plant.get("overruns", "0") or 0),
         "jitter_p99_ms": float(loop["jitter_p99_ms"]) if "jitter_p99_ms" in loop else None,
         "lateness_p99_ms": float(loop["lateness_p99_ms"]) if "lateness_p99_ms" in loop else None,
+        "work_p50_ms": float(loop["work_p50_ms"]) if "work_p50_ms" in loop else None,
+        "work_p99_ms": float(loop["work_p99_ms"]) if "work_p99_ms" in loop else None,
         "loop_setup": loop.get("setup", ""),
     }
 
@@ -287,6 +291,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 m = _measure(_argv_null(composed, ring=True, realtime=True), 0, env, min(duration, 20.0))
                 for k, v in m.items():
                     result[f"minimal_ring_realtime_{layout}_{k}"] = _r(v)
+            work_ms = result.get("realtime_composed_work_p50_ms")
+            for k, v in _cpu_noise(work_ms if isinstance(work_ms, float) else 0.5, min(duration, 20.0)).items():
+                result[f"cpu_noise_{k}"] = v
     result["targets"] = {
         "lockstep_four_process_cycles_per_s": ">= 800 (>= 0.8 of minimal_ring_four_process)",
         "lockstep_composed_cycles_per_s": ">= 2000",
@@ -297,6 +304,21 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
     result["machine_load_1min"] = round(_load(), 2)
     return result
+
+
+def _cpu_noise(work_ms: float, duration: float) -> dict[str, Any]:
+    """The CPU-noise probe (eha_bringup.bench.cpu_noise) in a fresh interpreter: a 1 kHz loop of `work_ms` of
+    pure Python per tick on the same pacing, no ROS: what the machine alone misses with that work."""
+    import json
+    import subprocess
+
+    work_ms = min(max(work_ms, 0.05), 0.95)
+    cmd = [sys.executable, "-m", "eha_bringup.bench.cpu_noise", "--work-ms", f"{work_ms:.4f}"]
+    out = subprocess.run([*cmd, "--duration", f"{duration:g}"], capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"}
+    parsed: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    return parsed
 
 
 def _load() -> float:
