@@ -245,7 +245,7 @@ class ControllerNode(Node):
         status = DiagnosticStatus(name=f"{self.get_name()}: position controller", hardware_id="eha")
         held_now = cnt.held - self._held_at_last_diag
         self._held_at_last_diag = cnt.held
-        feedback_publishers = self.count_publishers(str(self._params.values["feedback.topic"]))
+        feedback_publishers = self.input_guard.publisher_count(str(self._params.values["feedback.topic"]))
         if self._last_stamp is None:
             status.level, status.message = DiagnosticStatus.WARN, "waiting for the first feedback sample"
         elif ctrl.stale:

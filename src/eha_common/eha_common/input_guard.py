@@ -134,6 +134,7 @@ class _Pin:
     foreign_nodes: set[str] = field(default_factory=set)  # non-expected publishers seen in the graph
     only_expected: bool = False  # every publisher on the topic is the expected node
     queried: float = -1.0
+    publishers: int = -1  # publishers on the topic at the last graph query (-1: none yet)
     subscriptions: list[Any] = field(default_factory=list)  # this node's subscriptions of the topic (`watch`)
 
 
@@ -391,6 +392,7 @@ class InputGuard:
             return
         pin.queried = now
         infos = self.node.get_publishers_info_by_topic(pin.topic)
+        pin.publishers = len(infos)
         # A writer whose node is not discovered yet (the graph names it _NODE_NAME_UNKNOWN_) is neither
         # expected nor foreign: its samples wait (dropped, not cached) until its name is known.
         known = [i for i in infos if i.node_name != _UNKNOWN]
@@ -405,6 +407,14 @@ class InputGuard:
         pin.foreign_tags.update(others)
         for name in sorted(new):
             self._report(pin.topic, name, "publishes on a ring topic")
+
+    def publisher_count(self, topic: str) -> int:
+        """Publishers on `topic`: for a pinned topic as of its last graph poll (at most GRAPH_POLL_S old, no
+        graph query: a node's diagnostics report reads it), else counted now."""
+        pin = self._pins.get(topic)
+        if pin is not None and pin.publishers >= 0:
+            return pin.publishers
+        return int(self.node.count_publishers(topic))
 
     def _poll_graph(self) -> None:
         """Query the next pinned topic in turn (round robin); publish the status at once on a new foreign node."""

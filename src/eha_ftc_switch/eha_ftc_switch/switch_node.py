@@ -239,7 +239,8 @@ class FtcSwitchNode(Node):
         else:
             status.level, status.message = _LEVEL_OK, sel.reason.value
         silent = self.inputs.silent(time.monotonic()) if sel is not None else []
-        publishers = {t: self.count_publishers(t) for t in (topics.POSITION, topics.ESTIMATE, topics.FAULT_ESTIMATE)}
+        inputs = (topics.POSITION, topics.ESTIMATE, topics.FAULT_ESTIMATE)
+        publishers = {t: self.input_guard.publisher_count(t) for t in inputs}
         if status.level != _LEVEL_ERROR and max(publishers.values()) > 1:
             status.level = _LEVEL_ERROR
             status.message = f"several publishers on an input topic ({publishers}): inputs combined fail-safe"

@@ -114,10 +114,17 @@ class NisWindow:
         """Band of the mean NIS under consistency: chi2(sum dof) quantiles / count."""
         if not self._n:
             return math.nan, math.nan
-        a = (1.0 - coverage) / 2.0
-        total = int(self._dof[: self._n].sum())
-        lo, hi = chi2.ppf([a, 1.0 - a], total)
-        return float(lo) / self._n, float(hi) / self._n
+        lo, hi = _chi2_band(coverage, int(self._dof[: self._n].sum()))
+        return lo / self._n, hi / self._n
+
+
+@functools.lru_cache(maxsize=256)
+def _chi2_band(coverage: float, dof: int) -> tuple[float, float]:
+    """The two-sided `coverage` quantiles of chi2(dof). Cached: scipy's ppf costs ~0.1-0.4 ms, taken from the
+    paced loop's period by every diagnostics report, and a full window's total dof rarely changes."""
+    a = (1.0 - coverage) / 2.0
+    lo, hi = chi2.ppf([a, 1.0 - a], dof)
+    return float(lo), float(hi)
 
 
 class ObserverNode(Node):
@@ -318,7 +325,7 @@ class ObserverNode(Node):
         est = self._last
         d = est.sensor_fault if est is not None else math.nan
         silent = self.inputs.silent(time.monotonic()) if self._processed else []
-        publishers = [self.count_publishers(t) for t in INPUT_TOPICS]
+        publishers = [self.input_guard.publisher_count(t) for t in INPUT_TOPICS]
         values = {
             "sensor_fault [m]": f"{d:.6g}",
             "kappa [m]": f"{kappa:.6g}",

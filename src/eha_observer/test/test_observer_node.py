@@ -303,3 +303,29 @@ def test_realtime_gap_is_predicted_over(run: ClosedLoopRun) -> None:
     assert len(rig.faults) == 39 and all(math.isfinite(m.position[2]) for m in rig.faults[1:])  # NIS of updates
     c = rig.node.sync.counters
     assert c.predict_only == 1 and c.catch_up == 1
+
+
+def test_nis_band_is_the_chi_square_quantiles_of_the_window():
+    """The mean-NIS band: chi2 quantiles of the window's total dof over its count. Reference: chi2 with 2 dof
+    has the closed-form quantile q(p) = -2 ln(1 - p); the cached value is the same after the window moved on."""
+    from eha_observer.observer_node import NisWindow
+
+    a = (1.0 - 0.999) / 2.0
+    w = NisWindow(4)
+    assert all(math.isnan(v) for v in w.band())
+    w.add(1.0, 2)
+    lo, hi = w.band()
+    assert lo == pytest.approx(-2.0 * math.log(1.0 - a), rel=1e-12)
+    assert hi == pytest.approx(-2.0 * math.log(a), rel=1e-12)
+    for nis in (0.5, 3.0, 2.0, 7.0):  # the window fills (4 x 2 dof) and then slides: the same total dof
+        w.add(nis, 2)
+    sliding = w.band()
+    from scipy.stats import chi2
+
+    ref = chi2.ppf([a, 1.0 - a], 8) / 4
+    assert sliding == pytest.approx(tuple(ref), rel=1e-12)
+    w.add(1.0, 3)  # one update with 3 rows: the total is 9
+    assert w.band() == pytest.approx(tuple(chi2.ppf([a, 1.0 - a], 9) / 4), rel=1e-12)
+    w.add(math.nan, 2)  # ignored
+    w.add(1.0, 0)  # ignored
+    assert w.band() == pytest.approx(tuple(chi2.ppf([a, 1.0 - a], 9) / 4), rel=1e-12)

@@ -550,7 +550,7 @@ class PlantSimNode(Node):
             "hold_samples": str(self._hold_samples),
             "commands_stale_after_trip": str(self._stale_after_trip),
             "commands_repeated": str(self._repeated),
-            "command_publishers": str(self.count_publishers(topics.COMMAND)),
+            "command_publishers": str(self.input_guard.publisher_count(topics.COMMAND)),
             "active_faults": ",".join(self._last_sample.active_faults) if self._last_sample else "",
         }
 
@@ -573,7 +573,7 @@ class PlantSimNode(Node):
         elif self._stalled:
             status.level = DiagnosticStatus.ERROR
             status.message = f"no command for sample {self._sim.k}: sim time stands still"
-        elif (publishers := self.count_publishers(topics.COMMAND)) > 1:
+        elif (publishers := self.input_guard.publisher_count(topics.COMMAND)) > 1:
             status.level = DiagnosticStatus.ERROR
             status.message = f"{publishers} publishers on {topics.COMMAND}: commands from several sources"
         elif self._hold_reason is not None:
