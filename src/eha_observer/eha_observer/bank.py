@@ -197,6 +197,28 @@ def cusum_update(
 
 
 @njit
+def member_outputs(
+    z: FloatArray,
+    g_pos: FloatArray,
+    g_neg: FloatArray,
+    g_var: FloatArray,
+    member_row: IntArray,
+    h_mean: float,
+    h_var: float,
+    residual: FloatArray,
+    statistic: FloatArray,
+) -> None:
+    """Each member's own row r = member_row[i]: residual[r] = z[i, r] and statistic[r] =
+    max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean, g_var[i, r] / h_var) (the largest CUSUM over its
+    threshold; >= 1 means the member's test fired), in place; the other entries are left as they are.
+    The statistics are finite or +inf and >= +0.0, so max does not depend on the order of its arguments."""
+    for i in range(member_row.shape[0]):
+        r = member_row[i]
+        residual[r] = z[i, r]
+        statistic[r] = max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean, g_var[i, r] / h_var)
+
+
+@njit
 def count_nodata(nodata: IntArray, used: BoolArray, valid: BoolArray) -> None:
     """Consecutive samples without a usable reading, per sensor, in place: 0 where used, else one more. A sample
     of which nothing arrived at all (valid all False) leaves the counts as they are (SensorIsolator)."""

@@ -165,6 +165,9 @@ class SensorIsolator:
         self.member_failures = 0
         self._synced = False
         self._workspace = bank.bank_workspace()  # scratch of the compiled bank step, reused every sample
+        self._used = np.zeros(NY, dtype=np.bool_)  # the bank step's outputs, rewritten every sample
+        self._status = np.zeros(m, dtype=np.int64)
+        self._cusum_lambda = self._lambda_terms(self._config)
 
     @property
     def config(self) -> IsolationConfig:
@@ -173,6 +176,13 @@ class SensorIsolator:
     def set_config(self, config: IsolationConfig) -> None:
         """New settings (runtime set); statistics and isolations are kept."""
         self._config = config
+        self._cusum_lambda = self._lambda_terms(config)
+
+    @staticmethod
+    def _lambda_terms(config: IsolationConfig) -> tuple[float, float]:
+        """(log lambda, 1 / lambda) of the variance CUSUM (bank.cusum_update), once per configuration."""
+        lam = config.variance_ratio
+        return math.log(lam), 1.0 / lam
 
     @property
     def ignored(self) -> BoolArray:
@@ -226,7 +236,6 @@ class SensorIsolator:
         """
         cfg = self._config
         newly: list[int] = []
-        reason = np.zeros(NY, dtype=np.int64)
         residual = _NAN_ROW.copy()
         statistic = _NAN_ROW.copy()
         if cfg.enabled:
@@ -236,9 +245,9 @@ class SensorIsolator:
                 used = observer_usable(observer, y, valid)
             else:
                 args = observer.bank_arguments()
-                z = np.empty_like(self._z)
-                used = np.zeros(NY, dtype=np.bool_)
-                status = np.zeros(len(MEMBER_ROWS), dtype=np.int64)
+                z = self._z  # rewritten whole by the bank step (NaN where a row is unusable)
+                used = self._used
+                status = self._status
                 bank.bank_step(
                     self._Xb,
                     self._Psb,
@@ -262,8 +271,7 @@ class SensorIsolator:
                         self._gp[failed] = self._gn[failed] = self._gv[failed] = 0.0
                         self._zprev[failed] = np.nan
                         z[failed] = np.nan
-                self._z = z
-                lam = cfg.variance_ratio
+                log_lambda, inv_lambda = self._cusum_lambda
                 bank.cusum_update(
                     z,
                     self._zprev,
@@ -272,8 +280,8 @@ class SensorIsolator:
                     self._gv,
                     cfg.mean_shift,
                     cfg.residual_clip,
-                    math.log(lam),
-                    1.0 / lam,
+                    log_lambda,
+                    inv_lambda,
                 )
             self._count_nodata(used, valid)
             found, found_why = bank.decide(
@@ -294,17 +302,21 @@ class SensorIsolator:
             for c, why in candidates:
                 self._isolate(observer, c, why, est.k)
                 newly.append(c)
-            for i, r in enumerate(MEMBER_ROWS):
-                residual[r] = self._z[i, r]
-                statistic[r] = max(
-                    self._gp[i, r] / cfg.mean_threshold,
-                    self._gn[i, r] / cfg.mean_threshold,
-                    self._gv[i, r] / cfg.variance_threshold,
-                )
+            bank.member_outputs(
+                self._z,
+                self._gp,
+                self._gn,
+                self._gv,
+                self._rows,
+                cfg.mean_threshold,
+                cfg.variance_threshold,
+                residual,
+                statistic,
+            )
         else:
             self._count_nodata(observer_usable(observer, y, valid), valid)
         isolated = self._latched.copy()
-        reason[:] = self._latched_reason
+        reason = self._latched_reason.copy()
         pos_nodata = self._nodata[Y_POS] >= cfg.dropout_samples
         if flag or pos_nodata:
             isolated[Y_POS] = True
