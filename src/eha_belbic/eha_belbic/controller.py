@@ -4,9 +4,11 @@
     out = ctrl.step(r_k, y_k)                         # once per feedback sample k
     out.command                                       # u_k in V, in [-output_limit, output_limit]
 
-A sample whose reference or feedback is not finite never reaches the control law (no filter, integrator or
-learning law sees it): the previous command is held (0 V before the first good sample) and the event is
-counted. The guard is here, not in the node, so the runner and the node behave identically.
+A sample whose reference or feedback is not finite, or beyond +-MAX_ABS_INPUT_M (no cylinder's position:
+a finite 1e308 would overflow the law's products to inf and 0 * inf = NaN, into its weights for good),
+never reaches the control law (no filter, integrator or learning law sees it): the previous command is
+held (0 V before the first good sample) and the event is counted. The guard is here, not in the node, so
+the runner and the node behave identically.
 
 Stale feedback (docs/safety.md): once more than `stale_samples` consecutive samples had no usable input
 (non-finite or missing feedback, or samples never received: `step(..., missed=n)`), the command is 0 V
@@ -29,6 +31,7 @@ from eha_belbic.errors import ControllerConfigError
 from eha_belbic.pid import Pid
 
 Core = Belbic | Pid
+MAX_ABS_INPUT_M = 1.0e6  # m: larger |reference| or |feedback| is unusable, as a non-finite one (module docstring)
 
 
 class ControllerOutput(NamedTuple):
@@ -43,8 +46,8 @@ class ControllerOutput(NamedTuple):
 class ControllerCounters:
     steps: int = 0  # samples the control law ran on
     held: int = 0  # samples answered with the held command (non-finite reference or feedback)
-    nonfinite_feedback: int = 0
-    nonfinite_reference: int = 0
+    nonfinite_feedback: int = 0  # non-finite or beyond +-MAX_ABS_INPUT_M
+    nonfinite_reference: int = 0  # non-finite or beyond +-MAX_ABS_INPUT_M
     stale: int = 0  # samples answered with 0 V because the feedback was stale (subset of `held`)
     missed: int = 0  # samples never received (gaps in the feedback stamps)
     restarts: int = 0  # resumptions after a stale period (filters restarted)
@@ -139,8 +142,8 @@ class PositionController:
         if missed > 0:
             self.counters.missed += missed
             self._unusable += missed
-        ok_y = math.isfinite(feedback)
-        ok_r = math.isfinite(reference)
+        ok_y = abs(feedback) <= MAX_ABS_INPUT_M  # False for NaN too
+        ok_r = abs(reference) <= MAX_ABS_INPUT_M
         if not (ok_y and ok_r):
             if not ok_y:
                 self.counters.nonfinite_feedback += 1

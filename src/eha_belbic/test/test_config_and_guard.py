@@ -8,7 +8,7 @@ import pytest
 
 from eha_belbic import config
 from eha_belbic.config import BelbicConfig, PidConfig
-from eha_belbic.controller import PositionController
+from eha_belbic.controller import MAX_ABS_INPUT_M, PositionController
 from eha_belbic.errors import ControllerConfigError
 from eha_common.errors import ParameterError, UnknownParameterError
 
@@ -56,6 +56,30 @@ def test_nonfinite_feedback_never_reaches_the_law() -> None:
     assert ctrl.counters.nonfinite_reference == 1
     assert ctrl.counters.held == 2
     assert not ctrl.step(0.26, 0.25).held
+
+
+@pytest.mark.parametrize("controller_type", ["belbic", "pid"])
+@pytest.mark.parametrize("bad", [1e308, -1e308, 2e6, -1.0000001e6])
+def test_feedback_beyond_any_stroke_never_reaches_the_law(controller_type: str, bad: float) -> None:
+    # A finite 1e308 overflowed the law's products to inf and 0 * inf = NaN: the command and the BELBIC weights
+    # were NaN from then on (found by test_fuzz_callbacks). Beyond +-MAX_ABS_INPUT_M it is held as a NaN is.
+    ctrl = PositionController.from_params(config.load({"controller_type": controller_type}))
+    u1 = ctrl.step(0.26, 0.25).command
+    steps = ctrl.core.steps
+    out = ctrl.step(0.26, bad)
+    assert out.held and out.command == u1 and ctrl.core.steps == steps
+    assert ctrl.step(bad, 0.25).held
+    assert ctrl.counters.nonfinite_feedback == 1 and ctrl.counters.nonfinite_reference == 1
+    good = ctrl.step(0.26, 0.25)
+    assert not good.held and math.isfinite(good.command)
+    if controller_type == "belbic":
+        assert ctrl.core.weights_finite()  # type: ignore[union-attr]
+    # At the bound the law still runs, and its arithmetic stays finite (saturated command).
+    edge = ctrl.step(0.26, MAX_ABS_INPUT_M)
+    assert not edge.held and math.isfinite(edge.command)
+    assert math.isfinite(ctrl.step(0.26, 0.25).command)
+    if controller_type == "belbic":
+        assert ctrl.core.weights_finite()  # type: ignore[union-attr]
 
 
 def test_held_command_is_zero_before_the_first_good_sample() -> None:

@@ -38,6 +38,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from eha_belbic.controller import MAX_ABS_INPUT_M
 from eha_common.jit import njit
 from eha_observer import bank, kernels
 from eha_plant_sim.integrator import forget_evaluation, workspace, zoh_step_into
@@ -881,7 +882,7 @@ def pid_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) 
 def controller_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
     """PositionController.step (missed = 0): the guard, the stale watchdog and the BELBIC / PID core."""
     stale_samples = prm[CF_STALE_SAMPLES]
-    if not (math.isfinite(feedback) and math.isfinite(reference)):
+    if not (abs(feedback) <= MAX_ABS_INPUT_M and abs(reference) <= MAX_ABS_INPUT_M):  # False for NaN too
         s[CS_UNUSABLE] += 1.0
         if stale_samples > 0.0 and s[CS_UNUSABLE] > stale_samples:
             s[CS_LAST] = 0.0
