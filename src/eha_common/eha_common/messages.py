@@ -1,7 +1,7 @@
 """Fresh standard messages for the per-sample path, at a fifth of the generated constructors' cost.
 
-(And the /diagnostics messages: a node's report of ~40 key/values is built while the paced loop waits for
-its next deadline, so what it costs is taken from the period's room; docs/performance.md.)
+(And the /diagnostics key/values: a node's report of ~40 is built while the paced loop waits for its next
+deadline, so what it costs is taken from the period's room; docs/performance.md.)
 
 A node publishes ~13 messages per 1 ms sample. rclpy's generated constructors (rosidl_generator_py) cost
 ~8 us for a JointState here: each call imports Header inside `__init__`, builds a Header and a Time
@@ -22,10 +22,10 @@ layout change costs speed, never correctness.
 from __future__ import annotations
 
 import array
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import KeyValue
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool, Header
@@ -43,8 +43,6 @@ _LAYOUT: dict[type, tuple[str, ...]] = {
     Bool: ("_data", "_check_fields"),
     Clock: ("_clock", "_check_fields"),
     KeyValue: ("_key", "_value", "_check_fields"),
-    DiagnosticStatus: ("_level", "_name", "_message", "_hardware_id", "_values", "_check_fields"),
-    DiagnosticArray: ("_header", "_status", "_check_fields"),
 }
 
 
@@ -144,30 +142,3 @@ def key_value(key: str, value: str) -> KeyValue:
 def key_values(values: Mapping[str, str]) -> list[KeyValue]:
     """[KeyValue(key, value), ...] of a str -> str mapping, in its order."""
     return [key_value(k, v) for k, v in values.items()]
-
-
-def diagnostic_status(
-    level: bytes, name: str, message: str, hardware_id: str, values: Iterable[KeyValue] = ()
-) -> DiagnosticStatus:
-    """diagnostic_msgs/DiagnosticStatus; `level` one of its byte constants (DiagnosticStatus.OK, ...)."""
-    if not DIRECT:
-        return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id, values=list(values))
-    m = _new(DiagnosticStatus)
-    m._check_fields = False
-    m._level = level
-    m._name = name
-    m._message = message
-    m._hardware_id = hardware_id
-    m._values = list(values)
-    return m
-
-
-def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
-    """diagnostic_msgs/DiagnosticArray stamped `stamp_ns` (ns, empty frame) holding `statuses`."""
-    if not DIRECT:
-        return DiagnosticArray(header=header(stamp_ns), status=list(statuses))
-    m = _new(DiagnosticArray)
-    m._check_fields = False
-    m._header = header(stamp_ns)
-    m._status = list(statuses)
-    return m

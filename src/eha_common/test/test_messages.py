@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
@@ -130,30 +130,16 @@ def test_boolean_and_clock(direct, value):
     _same(messages.clock(16_001_000_000), ref)
 
 
-@pytest.mark.parametrize(
-    "level", [DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE]
-)
-def test_diagnostics_equal_the_generated_ones(direct, level):
+def test_key_values_equal_the_generated_ones(direct):
     values = {"sensor_fault [m]": "1.5e-05", "": "", "silent_inputs": "p1,p_rod", "unicode \u00b5s": "\u00e9"}
-    got_kv = messages.key_values(values)
-    ref_kv = [KeyValue(key=k, value=v) for k, v in values.items()]
-    assert got_kv == ref_kv and all(type(v) is KeyValue for v in got_kv)
-    for g, r in zip(got_kv, ref_kv, strict=True):
+    got = messages.key_values(values)
+    ref = [KeyValue(key=k, value=v) for k, v in values.items()]
+    assert got == ref and all(type(v) is KeyValue for v in got)
+    for g, r in zip(got, ref, strict=True):
         _same(g, r)
-    got = messages.diagnostic_status(level, "observer: EKBUIO", "ok: d^s = 0", "eha", got_kv)
-    ref = DiagnosticStatus(level=level, name="observer: EKBUIO", message="ok: d^s = 0", hardware_id="eha")
-    ref.values = ref_kv
-    assert got == ref
-    _same(got, ref)
-    other = messages.diagnostic_status(level, "n", "m", "h", got_kv)
-    assert other.values is not got_kv  # a list of its own: appending to it leaves the caller's alone
-    other.values.append(messages.key_value("matched_subscriptions", ""))
-    assert len(got_kv) == len(values)
-    empty = messages.diagnostic_status(level, "n", "m", "h")
-    assert empty == DiagnosticStatus(level=level, name="n", message="m", hardware_id="h") and empty.values == []
-    for stamp_ns in STAMPS:
-        arr = messages.diagnostic_array(stamp_ns, [got, empty])
-        ref_arr = DiagnosticArray(status=[ref, empty])
-        ref_arr.header.stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
-        assert arr == ref_arr
-        _same(arr, ref_arr)
+    status = DiagnosticStatus(level=DiagnosticStatus.WARN, name="observer", message="m", hardware_id="eha")
+    status.values = got  # what the nodes do: the list goes into a status, which serialises as the generated one
+    ref_status = DiagnosticStatus(level=DiagnosticStatus.WARN, name="observer", message="m", hardware_id="eha")
+    ref_status.values = ref
+    _same(status, ref_status)
+    assert messages.key_value("k", "v") == KeyValue(key="k", value="v")
