@@ -197,6 +197,25 @@ def cusum_update(
 
 
 @njit
+def member_statistics(
+    g_pos: FloatArray,
+    g_neg: FloatArray,
+    g_var: FloatArray,
+    member_row: IntArray,
+    h_mean: float,
+    h_var: float,
+    statistic: FloatArray,
+) -> None:
+    """Each member's own row r = member_row[i]: statistic[r] = max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean,
+    g_var[i, r] / h_var) (the largest CUSUM over its threshold; >= 1 means the member's test fired), in place;
+    the other entries are left as they are. The statistics are finite or +inf and >= +0.0, so max does not
+    depend on the order of its arguments."""
+    for i in range(member_row.shape[0]):
+        r = member_row[i]
+        statistic[r] = max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean, g_var[i, r] / h_var)
+
+
+@njit
 def member_outputs(
     z: FloatArray,
     g_pos: FloatArray,
@@ -208,14 +227,10 @@ def member_outputs(
     residual: FloatArray,
     statistic: FloatArray,
 ) -> None:
-    """Each member's own row r = member_row[i]: residual[r] = z[i, r] and statistic[r] =
-    max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean, g_var[i, r] / h_var) (the largest CUSUM over its
-    threshold; >= 1 means the member's test fired), in place; the other entries are left as they are.
-    The statistics are finite or +inf and >= +0.0, so max does not depend on the order of its arguments."""
+    """`member_statistics`, and residual[r] = z[i, r] (each member's normalised residual of its own row)."""
     for i in range(member_row.shape[0]):
-        r = member_row[i]
-        residual[r] = z[i, r]
-        statistic[r] = max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean, g_var[i, r] / h_var)
+        residual[member_row[i]] = z[i, member_row[i]]
+    member_statistics(g_pos, g_neg, g_var, member_row, h_mean, h_var, statistic)
 
 
 @njit

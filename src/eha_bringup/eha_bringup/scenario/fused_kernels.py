@@ -649,12 +649,7 @@ def isolator_step(
             Ps[:, :] = Pss
             _isolator_sync(Xs, Pss, Xb, Psb, blind, latched, gp, gn, gv, zprev)
             synced[0] = True
-        h_mean = iso_f[IF_MEAN_THRESHOLD]
-        h_var = iso_f[IF_VAR_THRESHOLD]
-        for i in range(NM):
-            r = i + 1
-            # Python max(a, b, c); the statistics are finite and >= +0.0, so the order cannot matter.
-            statistic_out[r] = max(gp[i, r] / h_mean, gn[i, r] / h_mean, gv[i, r] / h_var)
+        bank.member_statistics(gp, gn, gv, rows, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], statistic_out)
     else:
         kernels.screen_into(y, valid, limits, used, reason)
         bank.count_nodata(nodata, used, valid)
