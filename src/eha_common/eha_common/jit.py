@@ -1,4 +1,5 @@
-"""numba `njit` with an on-disk cache that a changed dependency invalidates, or a no-op when NUMBA_DISABLE_JIT=1.
+"""numba `njit` with an on-disk cache that a changed dependency invalidates, or a no-op when NUMBA_DISABLE_JIT=1;
+`njit_noalloc` is the same for kernels that allocate nothing, compiled without numba's reference counting.
 
 numba's cache checks only the source file of the function it caches (a documented limitation, numba
 issue 1833): a kernel whose callee in another file changed would load its stale machine code, with the old
@@ -83,12 +84,31 @@ def cache_directory(func: Callable[..., Any]) -> str:
     return str(root / f"numba-{key}")
 
 
-def njit(func: F) -> F:
-    """Compile `func` in nopython mode, caching the machine code under `cache_directory(func)`."""
+def _compile(func: F, runtime: bool) -> F:
     previous = _NUMBA_CONFIG.CACHE_DIR
     # numba picks a function's cache directory when it is decorated, from numba.config.CACHE_DIR.
     _NUMBA_CONFIG.CACHE_DIR = cache_directory(func)
     try:
-        return numba.njit(cache=True, fastmath=False, nogil=True)(func)  # type: ignore[return-value]
+        # `_nrt` (numba's runtime on or off) is a compiler option numba's stubs do not list.
+        options: dict[str, Any] = {"cache": True, "fastmath": False, "nogil": True, "_nrt": runtime}
+        return numba.njit(**options)(func)  # type: ignore[no-any-return]
     finally:
         _NUMBA_CONFIG.CACHE_DIR = previous
+
+
+def njit(func: F) -> F:
+    """Compile `func` in nopython mode, caching the machine code under `cache_directory(func)`."""
+    return _compile(func, runtime=True)
+
+
+def njit_noalloc(func: F) -> F:
+    """`njit` for a kernel that allocates no array: it reads and writes caller-owned ones, in place.
+
+    Compiled without numba's runtime (NRT), so the kernel does no reference counting: with the runtime,
+    every array argument, view and workspace member a call touches costs an atomic increment and decrement
+    of its owner's count, which numba's pruning pass leaves in functions with several exits or loops (in the
+    fused closed loop they were about a fifth of the compiled time). The arithmetic is the same, bit for bit.
+    A kernel that allocates (np.empty, .copy(), an array-to-array slice assignment) fails to compile here,
+    naming the line ("NRT required but not enabled"); its callers hold the arrays it is given for the call.
+    """
+    return _compile(func, runtime=False)

@@ -46,7 +46,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from eha_common.jit import njit
+from eha_common.jit import njit, njit_noalloc
 from eha_observer.kernels import (
     NXA,
     NYM,
@@ -71,17 +71,24 @@ REASON_VARIANCE = 2  # variance-collapse CUSUM (stuck, attenuated)
 REASON_NO_DATA = 3  # no usable sample for dropout_samples samples
 REASON_FLAG = 4  # position sensor: the EKBUIO's d^s detector flag
 
-# (observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,)): the scratch of `bank_step`.
-BankWorkspace = tuple[ObserverWorkspace, FloatArray, FloatArray, IntArray]
+# (observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,), row mask (4,)): the scratch of `bank_step`.
+BankWorkspace = tuple[ObserverWorkspace, FloatArray, FloatArray, IntArray, BoolArray]
 
 
 @njit
 def bank_workspace() -> BankWorkspace:
-    """Scratch of `bank_step`: (an observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,))."""
-    return observer_workspace(), np.zeros((4, NXA)), np.zeros((3, NXA, NXA)), np.zeros(NYM, dtype=np.int64)
+    """Scratch of `bank_step`: (an observer workspace, vectors (4, 6), matrices (3, 6, 6), reasons (4,),
+    a member's row mask (4,))."""
+    return (
+        observer_workspace(),
+        np.zeros((4, NXA)),
+        np.zeros((3, NXA, NXA)),
+        np.zeros(NYM, dtype=np.int64),
+        np.zeros(NYM, dtype=np.bool_),
+    )
 
 
-@njit
+@njit_noalloc
 def bank_step(
     Xb: FloatArray,
     Psb: FloatArray,
@@ -117,7 +124,7 @@ def bank_step(
     the row is unusable), used (4,) the usable rows of y_k and status (m,) the kernels status of each member
     (a failed member keeps its state); bw is the caller's `bank_workspace()`, kept across steps.
     """
-    w, vecs, mats, reason = bw
+    w, vecs, mats, reason, mask = bw
     m = Xb.shape[0]
     screen_into(y, valid, limits, used, reason)
     Xp = vecs[0]
@@ -126,7 +133,6 @@ def bank_step(
     Pp = mats[0]
     Pu = mats[1]
     S = mats[2, :NYM, :NYM]
-    mask = np.empty(NYM, dtype=np.bool_)
     for i in range(m):
         status[i] = STATUS_OK
         for c in range(NYM):
@@ -159,7 +165,7 @@ def bank_step(
                 Psb[i, j, t] = Pu[j, t]
 
 
-@njit
+@njit_noalloc
 def cusum_update(
     z: FloatArray,
     z_prev: FloatArray,
@@ -196,7 +202,7 @@ def cusum_update(
             z_prev[i, c] = zi
 
 
-@njit
+@njit_noalloc
 def member_statistics(
     g_pos: FloatArray,
     g_neg: FloatArray,
@@ -215,7 +221,7 @@ def member_statistics(
         statistic[r] = max(g_pos[i, r] / h_mean, g_neg[i, r] / h_mean, g_var[i, r] / h_var)
 
 
-@njit
+@njit_noalloc
 def member_outputs(
     z: FloatArray,
     g_pos: FloatArray,
@@ -233,7 +239,7 @@ def member_outputs(
     member_statistics(g_pos, g_neg, g_var, member_row, h_mean, h_var, statistic)
 
 
-@njit
+@njit_noalloc
 def count_nodata(nodata: IntArray, used: BoolArray, valid: BoolArray) -> None:
     """Consecutive samples without a usable reading, per sensor, in place: 0 where used, else one more. A sample
     of which nothing arrived at all (valid all False) leaves the counts as they are (SensorIsolator)."""
@@ -242,7 +248,7 @@ def count_nodata(nodata: IntArray, used: BoolArray, valid: BoolArray) -> None:
             nodata[c] = 0 if used[c] else nodata[c] + 1
 
 
-@njit
+@njit_noalloc
 def decide(
     g_pos: FloatArray,
     g_neg: FloatArray,

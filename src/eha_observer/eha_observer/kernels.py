@@ -45,13 +45,13 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from eha_common.jit import njit
+from eha_common.jit import njit, njit_noalloc
 from eha_plant_sim.integrator import (
     GAMMA,
     eval_into,
     forget_evaluation,
     lu_factor_into,
-    lu_solve_into,
+    lu_inverse_into,
     robust_substep_into,
     workspace,
 )
@@ -74,28 +74,21 @@ _PHI_A = 1.0 - _PHI_B
 
 @njit
 def resolvent(J: FloatArray, hg: float) -> FloatArray:
-    """(I - hg J_s)^-1 with J_s = S^-1 J S the scaled 5x5 Jacobian (LU solves, one column at a time)."""
+    """(I - hg J_s)^-1 with J_s = S^-1 J S the scaled 5x5 Jacobian (LU factors, then the columns' solves)."""
     out = np.empty((NXP, NXP))
-    resolvent_into(J, hg, out, np.empty((NXP, NXP)), np.zeros(NXP, dtype=np.int64), np.empty((2, NXP)))
+    resolvent_into(J, hg, out, np.empty((NXP, NXP)), np.zeros(NXP, dtype=np.int64))
     return out
 
 
-@njit
-def resolvent_into(J: FloatArray, hg: float, out: FloatArray, A: FloatArray, piv: np.ndarray, cols: FloatArray) -> None:
-    """`resolvent` into out (5, 5) with caller-owned scratch A (5, 5), piv (5,), cols (2, 5)."""
+@njit_noalloc
+def resolvent_into(J: FloatArray, hg: float, out: FloatArray, A: FloatArray, piv: np.ndarray) -> None:
+    """`resolvent` into out (5, 5) with caller-owned scratch A (5, 5), piv (5,)."""
     for i in range(NXP):
         for j in range(NXP):
             A[i, j] = -hg * J[i, j] * STATE_SCALE[j] / STATE_SCALE[i]
         A[i, i] += 1.0
     lu_factor_into(A, piv)
-    e = cols[0]
-    col = cols[1]
-    for j in range(NXP):
-        e[:] = 0.0
-        e[j] = 1.0
-        lu_solve_into(A, piv, e, col)
-        for i in range(NXP):
-            out[i, j] = col[i]
+    lu_inverse_into(A, piv, out)
 
 
 # (matrix slots, vector slots, int slots, integrator rows, M, J, pivots): the type of `observer_workspace()`.
@@ -114,7 +107,7 @@ _M_B = 5
 _M_M1 = 6
 _M_M2 = 7
 _M_A = 8  # resolvent LU
-_M_COLS = 9  # resolvent columns (2, 5)
+_M_COLS = 9  # unused (the resolvent's columns are solved together now)
 _M_CP = 10  # update: C P (4, 6)
 _M_S = 11  # update: S (4, 4)
 _M_SV = 12  # update: S of the valid rows
@@ -198,7 +191,7 @@ def predict(
     return Xn, Pn, STATUS_OK
 
 
-@njit
+@njit_noalloc
 def predict_into(
     X: FloatArray,
     Ps: FloatArray,
@@ -235,7 +228,6 @@ def predict_into(
     M1 = wm[_M_M1, :NXP, :NXP]
     M2 = wm[_M_M2, :NXP, :NXP]
     A = wm[_M_A, :NXP, :NXP]
-    cols = wm[_M_COLS, :2, :NXP]
     eval_into(x, voltage, mode, p, dx, ws, Jw)  # J(x_n); cached: the first Newton iterate of the step is x_n
     for i in range(NXP):
         for j in range(NXP):
@@ -258,8 +250,8 @@ def predict_into(
         for i in range(NXP):
             for j in range(NXP):
                 J1[i, j] = (1.0 - GAMMA) * Ja[i, j] + GAMMA * Jb[i, j]
-        resolvent_into(J1, hg, M1, A, piv, cols)
-        resolvent_into(Jb, hg, M2, A, piv, cols)
+        resolvent_into(J1, hg, M1, A, piv)
+        resolvent_into(Jb, hg, M2, A, piv)
         for i in range(NXP):
             for j in range(NXP):
                 T[i, j] = _PHI_B * M1[i, j]
@@ -316,7 +308,7 @@ def predict_into(
     return STATUS_OK
 
 
-@njit
+@njit_noalloc
 def cholesky(A: FloatArray, n: int, L: FloatArray) -> bool:
     """Lower Cholesky factor of the leading n x n block of a symmetric A into L (n, n) (its lower triangle,
     the only part `cho_solve` reads); False if A is not positive definite."""
@@ -335,7 +327,7 @@ def cholesky(A: FloatArray, n: int, L: FloatArray) -> bool:
     return True
 
 
-@njit
+@njit_noalloc
 def cho_solve(L: FloatArray, b: FloatArray, z: FloatArray) -> None:
     """Solve (L L^T) z = b into z (n,) (z must not be b)."""
     n = L.shape[0]
@@ -351,7 +343,7 @@ def cho_solve(L: FloatArray, b: FloatArray, z: FloatArray) -> None:
         z[i] = s / L[i, i]
 
 
-@njit
+@njit_noalloc
 def joseph_update(
     P: FloatArray, K: FloatArray, C: FloatArray, Rd: FloatArray, A: FloatArray, B: FloatArray, out: FloatArray
 ) -> None:
@@ -381,7 +373,7 @@ def joseph_update(
             out[j, i] = s
 
 
-@njit
+@njit_noalloc
 def calibration_admits(r: float, s0: float, d: float, g: float, gate: float, jump: float, drift: float) -> bool:
     """Is a position reading consistent with a healthy sensor during the start-up calibration?
 
@@ -399,7 +391,7 @@ def calibration_admits(r: float, s0: float, d: float, g: float, gate: float, jum
     return abs(d) <= gate * math.sqrt(g / (2.0 - g) * s0) + drift
 
 
-@njit
+@njit_noalloc
 def calibration_row(
     Xs: FloatArray,
     P: FloatArray,
@@ -514,7 +506,7 @@ def update(
     return Xo, Po, nu, S, nis, dof, st
 
 
-@njit
+@njit_noalloc
 def update_into(
     X: FloatArray,
     Ps: FloatArray,
@@ -665,7 +657,7 @@ def update_into(
     return nis, dof, STATUS_OK
 
 
-@njit
+@njit_noalloc
 def _copy_prior_outputs(nu: FloatArray, S: FloatArray, nu_out: FloatArray, S_out: FloatArray) -> None:
     """What `update` returns as (nu, S) when it fails: the scaled prior innovation and covariance."""
     for i in range(NYM):
@@ -682,7 +674,7 @@ def unscale_covariance(Ps: FloatArray) -> FloatArray:
     return out
 
 
-@njit
+@njit_noalloc
 def unscale_covariance_into(Ps: FloatArray, out: FloatArray) -> None:
     """`unscale_covariance` into out (6, 6)."""
     for i in range(NXA):
@@ -696,7 +688,7 @@ REASON_NONFINITE = 2
 REASON_OUT_OF_RANGE = 3
 
 
-@njit
+@njit_noalloc
 def covariance_health(P: FloatArray, inv_norm2: FloatArray) -> tuple[float, bool]:
     """(normalised trace sum_i P_ii inv_norm2_i, every entry finite) of an SI covariance P (6, 6), for the
     divergence check after each step (Ekbuio.step and its fused twin). The trace is summed in index order."""
@@ -722,7 +714,7 @@ def screen(y: FloatArray, valid: np.ndarray, limits: FloatArray) -> tuple[np.nda
     return used, reason
 
 
-@njit
+@njit_noalloc
 def screen_into(y: FloatArray, valid: np.ndarray, limits: FloatArray, used: np.ndarray, reason: np.ndarray) -> None:
     """`screen` into used (4,) bool and reason (4,) int."""
     for i in range(NYM):
@@ -740,7 +732,7 @@ def screen_into(y: FloatArray, valid: np.ndarray, limits: FloatArray, used: np.n
             used[i] = True
 
 
-@njit
+@njit_noalloc
 def step(
     X: FloatArray,
     Ps: FloatArray,

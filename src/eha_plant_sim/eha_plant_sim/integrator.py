@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from eha_common.jit import njit
+from eha_common.jit import njit, njit_noalloc
 from eha_plant_sim.config import IDX, PlantParams
 from eha_plant_sim.errors import IntegrationError
 from eha_plant_sim.model import NX, FloatArray, rhs_jac_into
@@ -36,29 +36,25 @@ _FLOOR = IDX["pressure_floor"]
 _SCALE = np.array([1.0, 1.0, 1.0e6, 1.0e6, 1.0e6])
 
 
-@njit
-def lu_factor(A: FloatArray) -> tuple[FloatArray, np.ndarray]:
-    """In-place LU with partial pivoting of a small dense matrix. Returns (LU, pivots)."""
-    piv = np.arange(A.shape[0])
-    lu_factor_into(A, piv)
-    return A, piv
+# The linear algebra of the stages and of the observer's resolvents is 5 x 5 (NX): the sizes below are that
+# compile-time constant, so the compiler unrolls the loops and keeps the entries in registers (a factor and
+# solve took ~0.17 us with the size read from the array, ~0.1 us so; the same operations in the same order).
 
 
-@njit
+@njit_noalloc
 def lu_factor_into(A: FloatArray, piv: np.ndarray) -> None:
-    """`lu_factor` with a caller-owned pivot array (n,), set here: A becomes its LU factors in place."""
-    n = A.shape[0]
-    for i in range(n):
+    """In-place LU with partial pivoting of a 5 x 5 A (its LU factors replace it); piv (5,) the row order."""
+    for i in range(NX):
         piv[i] = i
-    for k in range(n):
+    for k in range(NX):
         m = k
         big = abs(A[k, k])
-        for i in range(k + 1, n):
+        for i in range(k + 1, NX):
             if abs(A[i, k]) > big:
                 big = abs(A[i, k])
                 m = i
         if m != k:
-            for j in range(n):
+            for j in range(NX):
                 tmp = A[k, j]
                 A[k, j] = A[m, j]
                 A[m, j] = tmp
@@ -66,37 +62,50 @@ def lu_factor_into(A: FloatArray, piv: np.ndarray) -> None:
             piv[k] = piv[m]
             piv[m] = t
         d = A[k, k]
-        for i in range(k + 1, n):
+        for i in range(k + 1, NX):
             A[i, k] /= d
             a = A[i, k]
-            for j in range(k + 1, n):
+            for j in range(k + 1, NX):
                 A[i, j] -= a * A[k, j]
 
 
-@njit
-def lu_solve(LU: FloatArray, piv: np.ndarray, b: FloatArray) -> FloatArray:
-    """Solve A x = b from `lu_factor`'s output."""
-    y = np.empty(LU.shape[0])
-    lu_solve_into(LU, piv, b, y)
-    return y
-
-
-@njit
+@njit_noalloc
 def lu_solve_into(LU: FloatArray, piv: np.ndarray, b: FloatArray, y: FloatArray) -> None:
-    """`lu_solve` into a caller-owned y (n,) (y must not be b)."""
-    n = LU.shape[0]
-    for i in range(n):
+    """Solve A y = b (5,) from `lu_factor_into`'s output into a caller-owned y (5,) (y must not be b)."""
+    for i in range(NX):
         y[i] = b[piv[i]]
-    for i in range(n):
+    for i in range(NX):
         s = y[i]
         for j in range(i):
             s -= LU[i, j] * y[j]
         y[i] = s
-    for i in range(n - 1, -1, -1):
+    for i in range(NX - 1, -1, -1):
         s = y[i]
-        for j in range(i + 1, n):
+        for j in range(i + 1, NX):
             s -= LU[i, j] * y[j]
         y[i] = s / LU[i, i]
+
+
+@njit_noalloc
+def lu_inverse_into(LU: FloatArray, piv: np.ndarray, out: FloatArray) -> None:
+    """A^-1 into out (5, 5) from `lu_factor_into`'s output: column j is `lu_solve_into(LU, piv, e_j)`, the same
+    operations in the same order, bit for bit; the columns go through each row together, so their
+    independent division chains overlap instead of running one solve after the other."""
+    for i in range(NX):
+        for j in range(NX):
+            out[i, j] = 1.0 if piv[i] == j else 0.0  # (P e_j)_i
+    for i in range(NX):
+        for j in range(NX):
+            s = out[i, j]
+            for m in range(i):
+                s -= LU[i, m] * out[m, j]
+            out[i, j] = s
+    for i in range(NX - 1, -1, -1):
+        for j in range(NX):
+            s = out[i, j]
+            for m in range(i + 1, NX):
+                s -= LU[i, m] * out[m, j]
+            out[i, j] = s / LU[i, i]
 
 
 # Newton convergence: every scaled increment |dY_i| / (ATOL_i + RTOL |Y_i|) below 1.
@@ -132,14 +141,14 @@ def workspace() -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
     return np.zeros((_W_ROWS, NX)), np.zeros((NX, NX)), np.zeros((NX, NX)), np.zeros(NX, dtype=np.int64)
 
 
-@njit
+@njit_noalloc
 def forget_evaluation(ws: FloatArray) -> None:
     """Invalidate the workspace's cached model evaluation: the next `eval_into` computes, as with a fresh
     `workspace()` (a reused workspace then gives bit for bit what a fresh one gives)."""
     ws[W_KEY, 2] = 0.0
 
 
-@njit
+@njit_noalloc
 def same_point(a: FloatArray, b: FloatArray) -> bool:
     """a and b (5,) hold the same doubles bit for bit (signed zeros told apart; NaN never matches)."""
     same = True
@@ -149,7 +158,7 @@ def same_point(a: FloatArray, b: FloatArray) -> bool:
     return same
 
 
-@njit
+@njit_noalloc
 def eval_into(
     y: FloatArray, voltage: float, mode: int, p: FloatArray, fy: FloatArray, ws: FloatArray, J: FloatArray
 ) -> None:
@@ -178,7 +187,7 @@ def eval_into(
     key[2] = 1.0
 
 
-@njit
+@njit_noalloc
 def _solve_stage_into(
     x: FloatArray,
     a: FloatArray,
@@ -248,7 +257,7 @@ def _solve_stage(
     return y, fy, ok
 
 
-@njit
+@njit_noalloc
 def sdirk2_substep_into(
     x: FloatArray,
     voltage: float,
@@ -293,7 +302,7 @@ def sdirk2_substep(x: FloatArray, voltage: float, mode: int, h: float, p: FloatA
     return out, ok
 
 
-@njit
+@njit_noalloc
 def robust_substep_into(
     x: FloatArray,
     voltage: float,
@@ -332,7 +341,7 @@ def robust_substep(x: FloatArray, voltage: float, mode: int, h: float, p: FloatA
     return xn
 
 
-@njit
+@njit_noalloc
 def zoh_step_into(
     x: FloatArray,
     voltage: float,

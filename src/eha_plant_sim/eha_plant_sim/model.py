@@ -22,7 +22,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from eha_common.jit import njit
+from eha_common.jit import njit, njit_noalloc
 from eha_plant_sim.config import IDX, PlantParams
 
 NX = 5
@@ -69,13 +69,13 @@ _CSTOP = IDX["stop_damping"]
 _CV0 = IDX["cv_c0"]  # 8 coefficients, highest power first (seed eq 6), argument in MPa
 
 
-@njit
+@njit_noalloc
 def mode_of(voltage: float) -> int:
     """Valve mode from the command sign: >= 0 power extraction, < 0 power retraction."""
     return 1 if voltage >= 0.0 else -1
 
 
-@njit
+@njit_noalloc
 def pump_flow(voltage: float, mode: int, p: FloatArray) -> float:
     """Eq 1 with units made explicit: Q = D [m^3/rev] * k_s [rpm/V] * |V| / 60 [m^3/s], |V| clamped."""
     if mode == 0:
@@ -84,7 +84,7 @@ def pump_flow(voltage: float, mode: int, p: FloatArray) -> float:
     return p[_DISP] * p[_KS] * u / 60.0
 
 
-@njit
+@njit_noalloc
 def bulk_modulus(P: float, p: FloatArray) -> tuple[float, float]:
     """Eq 3 (corrected): beta = E_max (1 - exp(-a - b P)), P >= 0 in Pa. Returns (beta, dbeta/dP)."""
     if P <= 0.0:
@@ -93,7 +93,7 @@ def bulk_modulus(P: float, p: FloatArray) -> tuple[float, float]:
     return p[_EMAX] * (1.0 - e), p[_EMAX] * p[_BB] * e
 
 
-@njit
+@njit_noalloc
 def discharge_coefficient(dp_abs: float, p: FloatArray) -> tuple[float, float]:
     """Eq 6: Cv polynomial in |dP| [MPa], evaluated on its fitted domain [cv_dp_min, cv_dp_max] and held
     constant outside it. Returns (Cv, dCv/d|dP| per Pa)."""
@@ -110,7 +110,7 @@ def discharge_coefficient(dp_abs: float, p: FloatArray) -> tuple[float, float]:
     return c, (dc * 1e-6 if inside else 0.0)
 
 
-@njit
+@njit_noalloc
 def valve_flow(dp: float, p: FloatArray) -> tuple[float, float]:
     """Eq 4 orifice law Q = Cv A_v sqrt(2|dP|/rho) sign(dP) with sqrt(|dP|) sign(dP) regularised as
     dP (dP^2 + dP_t^2)^(-1/4) (laminar near 0: finite slope). Returns (Q [m^3/s], dQ/d(dP))."""
@@ -124,7 +124,7 @@ def valve_flow(dp: float, p: FloatArray) -> tuple[float, float]:
     return k * cv * g, k * (dcv * sg + cv * dg)
 
 
-@njit
+@njit_noalloc
 def friction(v: float, p: FloatArray) -> tuple[float, float]:
     """Eq 7 Stribeck friction with sign(v) regularised as tanh(v / eps). Returns (frc [N], dfrc/dv)."""
     eps = p[_VEPS]
@@ -139,7 +139,7 @@ def friction(v: float, p: FloatArray) -> tuple[float, float]:
     return p[_SD] * v + t * fc, p[_SD] + sech2 / eps * fc + t * p[_FSD] * e / p[_CSD]
 
 
-@njit
+@njit_noalloc
 def end_stop_force(xp: float, v: float, p: FloatArray) -> tuple[float, float, float]:
     """Spring-damper contact at both ends of the stroke. Returns (F [N], dF/dx, dF/dv)."""
     if xp < 0.0:
@@ -149,7 +149,7 @@ def end_stop_force(xp: float, v: float, p: FloatArray) -> tuple[float, float, fl
     return 0.0, 0.0, 0.0
 
 
-@njit
+@njit_noalloc
 def relief_flow(P: float, p: FloatArray) -> tuple[float, float]:
     """Relief valve (seed eq 4 replaced, see docs/model.md): linear above cracking, passing the full pump
     flow at relief_pressure + relief_override. Returns (Q [m^3/s], dQ/dP)."""
@@ -169,7 +169,7 @@ def rhs_jac(x: FloatArray, voltage: float, mode: int, p: FloatArray, want_jac: b
     return dx, J
 
 
-@njit
+@njit_noalloc
 def rhs_jac_into(
     x: FloatArray, voltage: float, mode: int, p: FloatArray, want_jac: bool, dx: FloatArray, J: FloatArray
 ) -> None:

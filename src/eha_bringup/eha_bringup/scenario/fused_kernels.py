@@ -39,7 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from eha_belbic.controller import MAX_ABS_INPUT_M
-from eha_common.jit import njit
+from eha_common.jit import njit, njit_noalloc
 from eha_observer import bank, kernels
 from eha_plant_sim.integrator import forget_evaluation, workspace, zoh_step_into
 
@@ -183,8 +183,9 @@ GF_N = 2
 ObserverScratch = tuple[
     kernels.ObserverWorkspace, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray, IntArray
 ]
-# (bank workspace, z (3, 4), used (4,), status (3,), reason (4,)): bank.bank_step's outputs and screen's reasons.
-BankScratch = tuple[bank.BankWorkspace, FloatArray, BoolArray, IntArray, IntArray]
+# (bank workspace, z (3, 4), used (4,), status (3,), reason (4,), candidates (4,), X (6,), P_s (6, 6)):
+# bank.bank_step's outputs, screen's reasons, and the isolation's candidate rows and copy of a member's state.
+BankScratch = tuple[bank.BankWorkspace, FloatArray, BoolArray, IntArray, IntArray, IntArray, FloatArray, FloatArray]
 
 
 @njit
@@ -204,17 +205,21 @@ def observer_scratch() -> ObserverScratch:
 
 @njit
 def bank_scratch() -> BankScratch:
-    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step` and a reason row."""
+    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step`, a reason row,
+    the candidate rows of an isolation and a copy of the member state it loads."""
     return (
         bank.bank_workspace(),
         np.empty((NM, NY)),
         np.zeros(NY, dtype=np.bool_),
         np.zeros(NM, dtype=np.int64),
         np.zeros(NY, dtype=np.int64),
+        np.zeros(NY, dtype=np.int64),
+        np.empty(NXA),
+        np.empty((NXA, NXA)),
     )
 
 
-@njit
+@njit_noalloc
 def compose_reading(
     healthy: FloatArray,
     has_faults: bool,
@@ -261,7 +266,7 @@ def compose_reading(
     last_set[0] = True
 
 
-@njit
+@njit_noalloc
 def detector_update(d: float, prm: FloatArray, st: IntArray) -> bool:
     """FaultDetector.update: flag of sample k from d^s_k (m); st = [flag, above, below] updated."""
     a = abs(d) if math.isfinite(d) else math.inf
@@ -353,7 +358,7 @@ def observer_initialize(
     return 1
 
 
-@njit
+@njit_noalloc
 def observer_step(
     y: FloatArray,
     valid: BoolArray,
@@ -417,8 +422,10 @@ def observer_step(
     trace, finite = kernels.covariance_health(P, inv_norm2)
     if not trace <= obs_f[OF_MAX_TRACE] or not finite:
         return False
-    X[:] = Xn
-    Ps[:, :] = Psn
+    for i in range(NXA):
+        X[i] = Xn[i]
+        for j in range(NXA):
+            Ps[i, j] = Psn[i, j]
     obs_s[OS_K] = k
     return True
 
@@ -498,7 +505,7 @@ def observer_process(
     return True, flag, obs_s[OS_RECOVERING] == 0, calibrating
 
 
-@njit
+@njit_noalloc
 def _isolator_sync(
     X: FloatArray,
     Ps: FloatArray,
@@ -528,7 +535,7 @@ def _isolator_sync(
             zprev[i, c] = math.nan
 
 
-@njit
+@njit_noalloc
 def isolator_step(
     k_est: int,
     calibrating: bool,
@@ -572,7 +579,7 @@ def isolator_step(
     statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
     bw: `bank_scratch()`.
     """
-    bank_w, z, used, status, reason = bw
+    bank_w, z, used, status, reason, cand, Xs, Pss = bw
     dropout = iso_f[IF_DROPOUT]
     for c in range(NY):
         statistic_out[c] = math.nan
@@ -622,7 +629,9 @@ def isolator_step(
                         gv[i, c] = 0.0
                         zprev[i, c] = math.nan
                         z[i, c] = math.nan
-            zlast[:, :] = z
+            for i in range(NM):
+                for c in range(NY):
+                    zlast[i, c] = z[i, c]
             bank.cusum_update(
                 z, zprev, gp, gn, gv, iso_f[IF_MEAN_SHIFT], iso_f[IF_CLIP], iso_f[IF_LOG_LAMBDA], iso_f[IF_INV_LAMBDA]
             )
@@ -630,7 +639,6 @@ def isolator_step(
         found, _why = bank.decide(
             gp, gn, gv, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], iso_f[IF_CONSISTENCY], rows, latched
         )
-        cand = np.empty(NY, dtype=np.int64)
         nc = 0
         if found >= 0:
             cand[nc] = found
@@ -642,11 +650,15 @@ def isolator_step(
         for q in range(nc):  # SensorIsolator._isolate, in the candidates' order
             row = cand[q]
             i = row - 1
-            Xs = Xb[i].copy()
-            Pss = Psb[i].copy()
+            for j in range(NXA):
+                Xs[j] = Xb[i, j]
+                for t in range(NXA):
+                    Pss[j, t] = Psb[i, j, t]
             latched[row] = True
-            X[:] = Xs
-            Ps[:, :] = Pss
+            for j in range(NXA):
+                X[j] = Xs[j]
+                for t in range(NXA):
+                    Ps[j, t] = Pss[j, t]
             _isolator_sync(Xs, Pss, Xb, Psb, blind, latched, gp, gn, gv, zprev)
             synced[0] = True
         bank.member_statistics(gp, gn, gv, rows, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], statistic_out)
@@ -660,7 +672,7 @@ def isolator_step(
     statistic_out[0] = abs(d) / iso_f[IF_KAPPA] if math.isfinite(d) else math.inf
 
 
-@njit
+@njit_noalloc
 def _switch_emit(position: float, source: int, st: IntArray, last: FloatArray) -> tuple[float, int]:
     st[SS_HOLD] = 0
     last[0] = position
@@ -668,7 +680,7 @@ def _switch_emit(position: float, source: int, st: IntArray, last: FloatArray) -
     return position, source
 
 
-@njit
+@njit_noalloc
 def _switch_hold(prm: FloatArray, st: IntArray, last: FloatArray) -> tuple[float, int]:
     st[SS_HOLD] += 1
     if st[SS_LAST_SET] != 0 and st[SS_HOLD] <= prm[SF_MAX_HOLD]:
@@ -676,7 +688,7 @@ def _switch_hold(prm: FloatArray, st: IntArray, last: FloatArray) -> tuple[float
     return math.nan, SOURCE_NONE
 
 
-@njit
+@njit_noalloc
 def switch_select(
     sensor_present: bool,
     sensor_position: float,
@@ -728,7 +740,7 @@ def switch_select(
     return _switch_hold(prm, st, last)
 
 
-@njit
+@njit_noalloc
 def _saturate(x: float, limit: float) -> float:
     """conditioning.saturate."""
     if x > limit:
@@ -738,13 +750,13 @@ def _saturate(x: float, limit: float) -> float:
     return x
 
 
-@njit
+@njit_noalloc
 def _windup_freeze(error: float, unsaturated: float, limit: float) -> bool:
     """conditioning.windup_freeze."""
     return (unsaturated > limit and error > 0.0) or (unsaturated < -limit and error < 0.0)
 
 
-@njit
+@njit_noalloc
 def _lowpass(s: FloatArray, i_set: int, i_y: int, a: float, x: float) -> float:
     """conditioning.LowPass.update on the state slots (set flag, value)."""
     y = x if s[i_set] == 0.0 else s[i_y] + a * (x - s[i_y])
@@ -753,7 +765,7 @@ def _lowpass(s: FloatArray, i_set: int, i_y: int, a: float, x: float) -> float:
     return y
 
 
-@njit
+@njit_noalloc
 def _derivative(s: FloatArray, prm: FloatArray, x: float) -> float:
     """conditioning.FilteredDerivative.update."""
     z = _lowpass(s, CS_D_LP_SET, CS_D_LP_Y, prm[CF_D_A], x)
@@ -764,7 +776,7 @@ def _derivative(s: FloatArray, prm: FloatArray, x: float) -> float:
     return d
 
 
-@njit
+@njit_noalloc
 def _integrate(s: FloatArray, prm: FloatArray, x: float, frozen: bool) -> float:
     """conditioning.ClampedIntegrator.update."""
     if not frozen:
@@ -772,7 +784,7 @@ def _integrate(s: FloatArray, prm: FloatArray, x: float, frozen: bool) -> float:
     return s[CS_INT]
 
 
-@njit
+@njit_noalloc
 def _restart_filters(s: FloatArray) -> None:
     """Belbic / Pid.restart_filters: low-pass, derivative and anti-windup memory forgotten."""
     s[CS_LP_SET] = 0.0
@@ -783,7 +795,7 @@ def _restart_filters(s: FloatArray) -> None:
     s[CS_PREV_REW] = 0.0
 
 
-@njit
+@njit_noalloc
 def belbic_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
     """eha_belbic.belbic.Belbic.step (eqs 39-47): u_k in V; weights, filters and integrals in `s`."""
     y_f = _lowpass(s, CS_LP_SET, CS_LP_Y, prm[CF_LP_A], feedback)
@@ -856,7 +868,7 @@ def belbic_step(s: FloatArray, prm: FloatArray, reference: float, feedback: floa
     return u
 
 
-@njit
+@njit_noalloc
 def pid_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
     """eha_belbic.pid.Pid.step: u_k in V."""
     limit = prm[CF_LIMIT]
@@ -873,7 +885,7 @@ def pid_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) 
     return u
 
 
-@njit
+@njit_noalloc
 def controller_step(s: FloatArray, prm: FloatArray, reference: float, feedback: float) -> float:
     """PositionController.step (missed = 0): the guard, the stale watchdog and the BELBIC / PID core."""
     stale_samples = prm[CF_STALE_SAMPLES]
@@ -891,7 +903,7 @@ def controller_step(s: FloatArray, prm: FloatArray, reference: float, feedback: 
     return u
 
 
-@njit
+@njit_noalloc
 def guard_filter(v: float, prm: FloatArray, last: FloatArray) -> float:
     """CommandGuard.filter: the voltage the observer predicts with; last[0] = last valid voltage."""
     if not math.isfinite(v):
