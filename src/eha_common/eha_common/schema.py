@@ -19,8 +19,12 @@ import yaml
 
 from eha_common.errors import ConfigFileError, MissingParameterError, ParameterError, UnknownParameterError
 
+# libyaml's parser where PyYAML was built with it (the PyPI wheels are): the same documents, several times faster
+# to read than the pure-Python one, which took ~20 ms of every in-process run's set-up for the six config files.
+_SafeLoaderBase: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
-class _Loader(yaml.SafeLoader):
+
+class _Loader(_SafeLoaderBase):  # type: ignore[valid-type,misc]
     """SafeLoader that reads `1.5e9` as a float (YAML 1.2 / rcl), not as a string (YAML 1.1)."""
 
 

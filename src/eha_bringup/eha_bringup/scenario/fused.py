@@ -410,7 +410,8 @@ class FusedLoop:
         noise_rng, burst_rng = plant._generators()  # the same two children of SeedSequence(seed)
         draws = noise_rng.standard_normal((n, fk.NY))
         terms = FaultTerms(plant.faults, t, burst_rng)
-        ref = np.array([loop.reference.value(float(tk)) for tk in t], dtype=np.float64)
+        value = loop.reference.value
+        ref = np.array([value(tk) for tk in t.tolist()], dtype=np.float64)  # Python floats, as the runner's
 
         obs = loop.observer
         cfg = obs.config
@@ -532,7 +533,7 @@ class FusedLoop:
                 raise InvalidCommandError(f"motor command {command[k_fail]!r} V is not finite (sample {k_fail})")
             raise IntegrationError(f"non-finite plant state after sample {k_fail} with {command[k_fail]!r} V")
         names = fk.SOURCE_NAMES
-        src = tuple(names[i] for i in source.tolist())
+        src = tuple(map(names.__getitem__, source.tolist()))
         wall = time.perf_counter() - start
         windows = tuple((f.sensor, f.start, f.end) for f in plant.faults)
         return LoopLog(
