@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import numpy.typing as npt
 import pytest
@@ -50,12 +51,17 @@ def test_same_numbers_bit_for_bit() -> None:
     assert not without_runtime(np.zeros(6), rows, 1.0)
 
 
+compiled_only = pytest.mark.skipif(bool(numba.config.DISABLE_JIT), reason="NUMBA_DISABLE_JIT: nothing is compiled")
+
+
+@compiled_only
 def test_allocating_kernel_is_refused_when_it_compiles() -> None:
     kernel = njit_noalloc(_allocates)
     with pytest.raises(NumbaError, match="NRT required but not enabled"):
         kernel(np.ones(3))
 
 
+@compiled_only
 def test_per_sample_kernels_run_without_the_runtime() -> None:
     from eha_bringup.scenario import fused_kernels
     from eha_observer import bank, kernels
