@@ -34,7 +34,9 @@ The innovation, its covariance and the NIS are those of the joint prior (all val
 
 The per-sample kernels (`step`, `predict_into`, `update_into`, eha_observer.bank.bank_step) write into
 caller-owned arrays and take their scratch from an `observer_workspace()` the caller keeps: a step allocates
-nothing (the filter loops `run` and the fused closed loop run at the speed of their arithmetic). `predict`
+nothing, and they are compiled without numba's runtime (`eha_common.jit.njit_noalloc`: no reference counting
+of the arrays they touch), so the filter loops `run` and the fused closed loop run at the speed of their
+arithmetic. `predict`
 and `update` are allocating conveniences over them, with the same operations in the same order.
 """
 
@@ -107,18 +109,17 @@ _M_B = 5
 _M_M1 = 6
 _M_M2 = 7
 _M_A = 8  # resolvent LU
-_M_COLS = 9  # unused (the resolvent's columns are solved together now)
-_M_CP = 10  # update: C P (4, 6)
-_M_S = 11  # update: S (4, 4)
-_M_SV = 12  # update: S of the valid rows
-_M_L = 13  # Cholesky factor
-_M_SM = 14  # S of the pressure rows
-_M_K = 15  # gain (6, m)
-_M_CM = 16  # C of the pressure rows (m, 6)
-_M_JA2 = 17  # Joseph / calibration A
-_M_JB2 = 18  # Joseph / calibration B
-_M_PP = 19  # step: the prior covariance P_{k|k-1}
-_M_N = 20
+_M_CP = 9  # update: C P (4, 6)
+_M_S = 10  # update: S (4, 4)
+_M_SV = 11  # update: S of the valid rows
+_M_L = 12  # Cholesky factor
+_M_SM = 13  # S of the pressure rows
+_M_K = 14  # gain (6, m)
+_M_CM = 15  # C of the pressure rows (m, 6)
+_M_JA2 = 16  # Joseph / calibration A
+_M_JB2 = 17  # Joseph / calibration B
+_M_PP = 18  # step: the prior covariance P_{k|k-1}
+_M_N = 19
 # vector slots (6,)
 _V_X = 0  # predict: plant state
 _V_XN = 1
@@ -146,7 +147,7 @@ _I_N = 2
 
 @njit
 def observer_workspace() -> ObserverWorkspace:
-    """Scratch of `predict_into` / `update_into` / `step`: (matrices (20, 6, 6), vectors (17, 6),
+    """Scratch of `predict_into` / `update_into` / `step`: (matrices (19, 6, 6), vectors (17, 6),
     ints (2, 6), and the integrator workspace rows, M, J, piv of `integrator.workspace()`).
 
     Allocate once per filter loop (or per bank) and pass it on; one workspace serves one call at a time.
