@@ -183,9 +183,9 @@ GF_N = 2
 ObserverScratch = tuple[
     kernels.ObserverWorkspace, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray, IntArray
 ]
-# (bank workspace, z (3, 4), used (4,), status (3,), reason (4,), candidates (4,), X (6,), P_s (6, 6)):
-# bank.bank_step's outputs, screen's reasons, and the isolation's candidate rows and copy of a member's state.
-BankScratch = tuple[bank.BankWorkspace, FloatArray, BoolArray, IntArray, IntArray, IntArray, FloatArray, FloatArray]
+# (bank workspace, z (3, 4), used (4,), status (3,), reason (4,), candidates (4,)): bank.bank_step's outputs,
+# screen's reasons and the candidate rows of an isolation.
+BankScratch = tuple[bank.BankWorkspace, FloatArray, BoolArray, IntArray, IntArray, IntArray]
 
 
 @njit
@@ -205,8 +205,8 @@ def observer_scratch() -> ObserverScratch:
 
 @njit
 def bank_scratch() -> BankScratch:
-    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step`, a reason row,
-    the candidate rows of an isolation and a copy of the member state it loads."""
+    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step`, a reason row
+    and the candidate rows of an isolation."""
     return (
         bank.bank_workspace(),
         np.empty((NM, NY)),
@@ -214,8 +214,6 @@ def bank_scratch() -> BankScratch:
         np.zeros(NM, dtype=np.int64),
         np.zeros(NY, dtype=np.int64),
         np.zeros(NY, dtype=np.int64),
-        np.empty(NXA),
-        np.empty((NXA, NXA)),
     )
 
 
@@ -579,7 +577,7 @@ def isolator_step(
     statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
     bw: `bank_scratch()`.
     """
-    bank_w, z, used, status, reason, cand, Xs, Pss = bw
+    bank_w, z, used, status, reason, cand = bw
     dropout = iso_f[IF_DROPOUT]
     for c in range(NY):
         statistic_out[c] = math.nan
@@ -650,16 +648,12 @@ def isolator_step(
         for q in range(nc):  # SensorIsolator._isolate, in the candidates' order
             row = cand[q]
             i = row - 1
-            for j in range(NXA):
-                Xs[j] = Xb[i, j]
-                for t in range(NXA):
-                    Pss[j, t] = Psb[i, j, t]
             latched[row] = True
-            for j in range(NXA):
-                X[j] = Xs[j]
+            for j in range(NXA):  # the main observer takes the blind member's state, then every member takes it
+                X[j] = Xb[i, j]
                 for t in range(NXA):
-                    Ps[j, t] = Pss[j, t]
-            _isolator_sync(Xs, Pss, Xb, Psb, blind, latched, gp, gn, gv, zprev)
+                    Ps[j, t] = Psb[i, j, t]
+            _isolator_sync(X, Ps, Xb, Psb, blind, latched, gp, gn, gv, zprev)
             synced[0] = True
         bank.member_statistics(gp, gn, gv, rows, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], statistic_out)
     else:
