@@ -13,8 +13,8 @@ from eha_common.errors import ParameterError
 
 
 def test_work_longer_than_two_periods_misses_every_other_deadline_at_least():
-    # A tick of ~2.5 periods ends past the next two deadlines: they are not started (as PacedLoop), so at
-    # most one deadline in two is started: missed share >= 1/2 whatever the machine's speed or noise.
+    # A tick of ~2.5 periods ends past the next two deadlines: only the later one is started (at once, as
+    # PacedLoop), so at most one deadline in two is started: missed share >= 1/2 whatever the machine does.
     out = cpu_noise.probe(2.5e-3, 0.2)
     assert out["missed_share"] >= 0.5
     assert out["work_p50_ms"] > 1.0  # calibrated near 2.5 ms: never below one period

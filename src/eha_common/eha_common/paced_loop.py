@@ -14,8 +14,10 @@ at t_k = t0 + k dt (system clock, the plant's stamp clock) from the thread that 
     background(max_s): optional work done in the waiting time in slices (the composed layout's recording),
             returns False when there is none; it never delays a tick beyond its slice.
 
-A tick that starts more than one period late is not repeated: the next deadline is the first one still
-ahead (the plant's own tick catches the skipped samples up and counts them as overruns). Each second, and once
+After an overrun (a tick whose work ended past the next deadline) the tick of the latest deadline already
+passed runs at once, less than a period late; older passed deadlines are not repeated
+(eha_common.realtime.next_tick; the plant's own tick catches the skipped samples up and counts them as
+overruns). While ticks run back to back the executor is still served once every MAX_STARVE_S. Each second, and once
 at the end, the loop publishes its timing on /diagnostics as status 'paced loop: <node>' (lateness of the
 tick starts and period jitter of the starts, p50 / p99 / max in ms, and which real-time settings the OS
 granted), so a bag of the run holds them.
@@ -39,6 +41,7 @@ from eha_common.realtime import (
     DeadlinePacer,
     LatenessStats,
     RealtimeSetup,
+    next_tick,
     realtime_setup,
     restore_scheduling,
 )
@@ -142,6 +145,11 @@ class PacedLoop:
         try:
             while not done():
                 deadline = t0_ns + k * period
+                if deadline <= clock() and time.monotonic() - self._served >= MAX_STARVE_S:
+                    # Ticks back to back (every one overran): no wait serves the executor; its timers and
+                    # services still get one event every MAX_STARVE_S.
+                    self._served = time.monotonic()
+                    self.executor.spin_once(timeout_sec=0.0)
                 start = self.pacer.wait_until(deadline)
                 try:
                     self.tick()
@@ -151,7 +159,7 @@ class PacedLoop:
                     self._publish_failed(exc)
                 end = clock()
                 self.stats.add(deadline, start, end)
-                k = max(k + 1, (end - t0_ns) // period + 1)
+                k = next_tick(k, end, t0_ns, period)
                 if time.monotonic() >= next_report:
                     next_report += _REPORT_PERIOD_S
                     self._report(final=False)

@@ -7,6 +7,9 @@ every wake-up delay), instead of executor timers. In CPython:
     DeadlinePacer.wait_until(t_k, idle)   calls `idle(timeout_s)` (e.g. an executor's spin_once) while more
                                           than `spin_margin` is left, then busy-waits the rest: a sleeping
                                           wake-up costs 50-100 us (more on a loaded machine), a poll does not.
+    next_tick(k, end, t0, dt)             the deadline index of the tick after tick k ended at `end`: k + 1,
+                                          or the latest deadline already passed (an overrun runs at once,
+                                          older passed deadlines are skipped).
     LatenessStats                         lateness l_k = (actual start of tick k) - t_k >= 0 [s] and period
                                           jitter |(s_k - s_{k-1}) - dt| [s] of the actual starts s_k; p50/p99/max.
     realtime_setup(...)                   gc.freeze + gc.disable (no collector pause inside a cycle),
@@ -106,6 +109,25 @@ def restore_scheduling(setup: RealtimeSetup) -> None:
     if setup.gc_frozen:
         gc.enable()
         gc.unfreeze()
+
+
+def next_tick(k: int, end_ns: int, t0_ns: int, period_ns: int) -> int:
+    """Deadline index of the tick after tick k (deadline t0 + k dt) whose work ended at `end_ns`.
+
+    k + 1 while the loop keeps up. After an overrun (the work ended past deadline k + 1) the tick of the
+    LATEST deadline already passed, floor((end - t0) / dt), runs at once, late by less than one period, and
+    the older passed deadlines are skipped (never ticked more than a period late, never twice in a row for
+    one overrun). This keeps a 1.1 ms tick from costing a sample: the next one runs 0.1 ms late instead of
+    being dropped for the deadline after it. ros2_control's controller manager does either, by
+    `overruns.manage`: true skips to the next deadline ahead (a 1.1 ms tick drops one), false runs every
+    missed iteration back to back.
+
+    >>> next_tick(4, 4_900_000, 0, 1_000_000), next_tick(4, 5_100_000, 0, 1_000_000)
+    (5, 5)
+    >>> next_tick(4, 7_300_000, 0, 1_000_000)  # deadlines 5 and 6 skipped, 7 runs 0.3 ms late
+    7
+    """
+    return max(k + 1, (end_ns - t0_ns) // period_ns)
 
 
 class LatenessStats:

@@ -1,6 +1,6 @@
 """PacedLoop on a real executor (private Context): every deadline ticks once, in order, the final timing report
 reaches /diagnostics under 'paced loop: <node>', and a refused publish does not stop the loop. No timing is
-asserted (a loaded machine may skip deadlines: then the skipped ones are never ticked late)."""
+asserted on the real clock; the overrun rule is checked on a fake one."""
 
 from __future__ import annotations
 
@@ -104,4 +104,43 @@ def test_with_spin_min_the_wait_serves_the_executor_only_with_room_for_it_or_whe
     assert exe.spins == [short, short]
     with pytest.raises(ParameterError, match="spin_min_s"):
         PacedLoop(exe, node, lambda: None, PERIOD_NS, spin_min_s=-1.0)
+    node.destroy_node()
+
+
+class _FakeClock:
+    """ns clock advanced only by the loop's waits (`sleep`) and by the ticks' work."""
+
+    def __init__(self) -> None:
+        self.t = 0
+
+    def __call__(self) -> int:
+        return self.t
+
+    def sleep(self, timeout_s: float) -> None:
+        self.t += max(1, round(timeout_s * 1e9))
+
+
+def test_an_overrun_runs_the_next_tick_at_once_and_skips_only_deadlines_a_period_past(ctx) -> None:  # type: ignore[no-untyped-def]
+    from eha_common.realtime import DeadlinePacer
+
+    node = rclpy.create_node("overrun_rule", context=ctx)
+    clock = _FakeClock()
+    work_ms = [0.3, 1.2, 0.3, 2.5, 0.3, 0.3]  # tick work, by tick
+    ran: list[tuple[int, int]] = []  # (start ns, work index)
+
+    def tick() -> None:
+        ran.append((clock(), len(ran)))
+        clock.t += round(work_ms[len(ran) - 1] * 1e6)
+
+    loop = PacedLoop(_CountingExecutor(), node, tick, PERIOD_NS, fifo_priority=None)
+    loop.pacer = DeadlinePacer(0.0, clock=clock, idle=clock.sleep)
+    loop.prepare()
+    loop.run(0, 1, lambda: len(ran) >= len(work_ms))
+    # deadline 1: 0.3 ms; 2: 1.2 ms (ends at 3.2 ms); 3 runs at once, 0.2 ms late; 4: 2.5 ms (ends at 6.5 ms):
+    # deadline 5 is a period past and skipped, 6 runs at once 0.5 ms late; then 7 on time.
+    starts_ms = [t / 1e6 for t, _ in ran]
+    assert starts_ms == pytest.approx([1.0, 2.0, 3.2, 4.0, 6.5, 7.0])
+    summary = loop.stats.summary()
+    assert summary["lateness_max_ms"] == pytest.approx(0.5)
+    assert summary["ticks"] == 6
     node.destroy_node()

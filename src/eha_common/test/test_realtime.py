@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from eha_common.errors import ParameterError
-from eha_common.realtime import DeadlinePacer, LatenessStats, realtime_setup, restore_scheduling
+from eha_common.realtime import DeadlinePacer, LatenessStats, next_tick, realtime_setup, restore_scheduling
 
 MS = 1_000_000
 
@@ -75,6 +75,23 @@ def test_pacer_waits_coarsely_then_polls_to_the_deadline() -> None:
     assert clock.idles == []
     with pytest.raises(ParameterError, match="margin"):
         DeadlinePacer(spin_margin_s=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("end_ms", "expected"),
+    [
+        (4.3, 5),  # kept up: the next deadline
+        (5.0, 5),  # ended exactly at the next deadline: it runs now, on time
+        (5.1, 5),  # overran by 0.1 ms: deadline 5 runs at once, 0.1 ms late, not skipped
+        (5.99, 5),
+        (6.0, 6),  # two deadlines passed: 5 skipped, 6 runs at once (on time)
+        (7.3, 7),  # 5 and 6 skipped, 7 runs 0.3 ms late
+    ],
+)
+def test_next_tick_runs_the_latest_passed_deadline_at_once(end_ms: float, expected: int) -> None:
+    # tick k = 4 of a loop with t0 = 3 ms, dt = 1 ms: deadline 4 is at 7 ms
+    t0 = 3 * MS
+    assert next_tick(4, t0 + round(end_ms * MS), t0, MS) == expected
 
 
 def test_setup_falls_back_cleanly_and_restores_gc() -> None:

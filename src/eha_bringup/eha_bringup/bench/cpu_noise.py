@@ -7,8 +7,9 @@ the core's sibling, the hypervisor, the kernel's memory scanning). This probe me
 
     a fixed chunk of pure-Python arithmetic, calibrated to `work_s` (median) on this machine, is run at
     absolute deadlines t0 + k dt on the same pacing as the plant's loop (eha_common.realtime: SCHED_FIFO
-    where allowed, collector frozen, the last 0.2 ms polled); a tick that starts more than a period late is
-    not repeated (as PacedLoop), and those deadlines are the probe's missed share.
+    where allowed, collector frozen, the last 0.2 ms polled); after an overrun the latest passed deadline
+    runs at once and older ones are skipped (eha_common.realtime.next_tick, as PacedLoop): the skipped
+    deadlines are the probe's missed share.
 
     python -m eha_bringup.bench.cpu_noise --work-ms 0.47 --duration 20     # one JSON line
 
@@ -27,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from eha_common.errors import ParameterError
-from eha_common.realtime import NS_PER_S, DeadlinePacer, realtime_setup, restore_scheduling
+from eha_common.realtime import NS_PER_S, DeadlinePacer, next_tick, realtime_setup, restore_scheduling
 
 _CALIBRATION_REPS = 300
 
@@ -62,7 +63,7 @@ def calibrate(work_s: float, reps: int = _CALIBRATION_REPS) -> int:
 def probe(work_s: float, duration_s: float, period_s: float = 1e-3) -> dict[str, float]:
     """Run the calibrated chunk once per period for `duration_s`; the timing summary (times in ms).
 
-    missed_share       deadlines never started (a tick more than a period late is not repeated) / deadlines
+    missed_share       deadlines never started (skipped after an overrun: realtime.next_tick) / deadlines
     slow_share         ticks whose work took more than twice the median
     work_p50_ms, work_p99_ms, work_max_ms, lateness_p99_ms
     """
@@ -87,7 +88,7 @@ def probe(work_s: float, duration_s: float, period_s: float = 1e-3) -> dict[str,
             work[ticks] = end - start
             late[ticks] = start - deadline
             ticks += 1
-            k = max(k + 1, (end - t0) // period + 1)
+            k = next_tick(k, end, t0, period)
     finally:
         restore_scheduling(setup)
     w = work[:ticks] / 1e6
