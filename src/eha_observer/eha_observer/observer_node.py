@@ -306,9 +306,11 @@ class ObserverNode(Node):
         return e, pr, f, messages.boolean(bool(flag))
 
     def _send(self, msgs: tuple[JointState, JointState, JointState, Bool]) -> None:
+        # What the switch waits for first (estimate, then the fault estimate with the flag), the evaluation-only
+        # pressures and the Bool flag after: in another process the switch starts while these go out.
         self._pub_estimate.publish(msgs[0])
-        self._pub_pressures.publish(msgs[1])
         self._pub_fault.publish(msgs[2])
+        self._pub_pressures.publish(msgs[1])
         self._pub_flag.publish(msgs[3])
 
     # ---- diagnostics --------------------------------------------------------------------------------

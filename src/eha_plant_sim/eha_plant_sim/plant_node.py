@@ -203,8 +203,7 @@ class PlantSimNode(Node):
         stamp_ns = self._sample_stamp_ns(sample.k)
         # A command answers a published sample: one stamped later is no answer (eha_common.stamp_gate horizon).
         self.input_guard.gate.bound(topics.COMMAND, stamp_ns)
-        if self._pub_clock is not None:
-            self._pub_clock.publish(messages.clock(stamp_ns))
+        # The ring's inputs first (the observer starts on the last of them), /clock and the truth after.
         if sample.valid[0]:
             self._pub_position.publish(
                 messages.joint_state(messages.header(stamp_ns), [topics.PISTON], (sample.position,))
@@ -220,6 +219,8 @@ class PlantSimNode(Node):
             list(topics.TRUTH_NAMES),
             [*sample.truth.tolist(), sample.position_fault],
         )
+        if self._pub_clock is not None:
+            self._pub_clock.publish(messages.clock(stamp_ns))
         self._pub_truth.publish(truth)
 
     def _publish_applied(self) -> None:

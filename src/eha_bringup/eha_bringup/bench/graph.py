@@ -3,6 +3,10 @@
 Lockstep (no recorder): control cycles per wall second of the real four-node graph as 4 processes and
 composed (one process, in-process bus), of the null nodes passing the same message set (no math), and of
 the minimal ring (4 trivial nodes, ONE reused JointState per hop: the middleware's ceiling), in both layouts.
+The rate is the steady one, read from the plant's own /diagnostics (step_index against the writer's
+reception time): the bench subscribes to nothing on the ring (a reader of /eha/command in another
+process would make the composed graph serialise and send every command over DDS, which `eha run` does
+not: ~25 % of its cycles, measured), and start-up and the last partial report are left out.
 
 Realtime (recorder on, as `eha run --mode realtime`, additive_sine ftc_on, `--duration` s at 1 kHz): the real
 graph composed and as 4 processes, read back from each run's bag:
@@ -75,7 +79,6 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
-    from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
 
     from eha_bringup.graph.launcher import GraphLauncher, NodeProcess
@@ -91,12 +94,8 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
     node = rclpy.create_node("eha_bench_graph", context=ctx, start_parameter_services=False)
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
-    last = [-1]
     plant_diag: dict[str, str] = {}
     loop_diag: dict[str, str] = {}
-
-    def on_cmd(m: JointState) -> None:
-        last[0] = max(last[0], m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
 
     def on_diag(m: DiagnosticArray) -> None:
         for st in m.status:
@@ -105,16 +104,27 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
             elif st.name.startswith("plant_sim"):
                 plant_diag.update({kv.key: kv.value for kv in st.values})
 
-    node.create_subscription(JointState, topics.COMMAND, on_cmd, topics.RELIABLE_QOS)
+    def on_step_report(m: DiagnosticArray) -> None:  # lockstep: (reception time, step_index)
+        # Reception, not publication time: the EventsExecutor refuses callbacks that take message_info. This
+        # process does nothing else, so a report is taken within ~0.1 ms of its arrival.
+        now = time.time_ns()
+        for st in m.status:
+            if st.name.startswith("plant_sim") and not st.name.startswith(LOOP_STATUS_PREFIX):
+                for kv in st.values:
+                    if kv.key == "step_index":
+                        reports.append((now, int(kv.value)))
+
+    reports: list[tuple[int, int]] = []
     if realtime_s:
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, topics.RELIABLE_QOS)
+    else:
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_step_report, topics.RELIABLE_QOS)
     client = node.create_client(Trigger, "/plant_sim/start")
     out: dict[str, Any] = {}
     launcher.start()
     try:
         deadline = time.monotonic() + 120.0
-        # every hop's reader discovered (this node is the second reader of the command)
-        need = {topics.POSITION: 1, topics.ESTIMATE: 1, topics.FEEDBACK: 1, topics.COMMAND: 2}
+        need = {topics.POSITION: 1, topics.ESTIMATE: 1, topics.FEEDBACK: 1, topics.COMMAND: 1}  # every hop's reader
         while time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.02)
             if client.service_is_ready() and all(node.count_subscribers(t) >= n for t, n in need.items()):
@@ -136,13 +146,12 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
                 "jitter_p99_ms": float(loop_diag["jitter_p99_ms"]) if "jitter_p99_ms" in loop_diag else None,
             }
         else:
-            target = steps * 1_000_000
             deadline = time.monotonic() + max(120.0, steps / 50.0)
-            while last[0] < target and time.monotonic() < deadline and not launcher.dead():
+            while not (reports and reports[-1][1] >= steps) and time.monotonic() < deadline and not launcher.dead():
                 ex.spin_once(timeout_sec=0.01)
-            wall = time.perf_counter() - t0
-            done = max(last[0], 0) // 1_000_000
-            out = {"cycles": int(done), "wall_s": wall, "cycles_per_s": done / wall if wall > 0 else 0.0}
+            done = max((r[1] for r in reports), default=0)
+            rate = steady_rate(reports, steps)
+            out = {"cycles": int(done), "wall_s": time.perf_counter() - t0, "cycles_per_s": rate or 0.0}
         del fut
     finally:
         launcher.stop()
@@ -150,6 +159,22 @@ def _measure(argvs: dict[str, list[str]], steps: int, env: dict[str, str], realt
         ex.shutdown()
         rclpy.try_shutdown(context=ctx)
     return out
+
+
+def steady_rate(reports: list[tuple[int, int]], steps: int) -> float | None:
+    """Steps per second between the first and the last step report of the running loop.
+
+    `reports`: (time ns, step_index) of the plant's /diagnostics, in arrival order. Kept: the
+    reports after the first step (0 < step_index) and before the last one (step_index < steps: the report
+    that saw the end may include idle time after it). None with fewer than two such reports.
+
+    >>> steady_rate([(0, 0), (100_000_000, 150), (200_000_000, 350), (300_000_000, 550), (400_000_000, 600)], 600)
+    2000.0
+    """
+    run = sorted((t, k) for t, k in reports if 0 < k < steps)
+    if len(run) < 2 or run[-1][0] <= run[0][0]:
+        return None
+    return (run[-1][1] - run[0][1]) / ((run[-1][0] - run[0][0]) / 1e9)
 
 
 def bag_figures(bag: Path) -> dict[str, Any]:

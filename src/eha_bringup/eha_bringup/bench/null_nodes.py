@@ -61,6 +61,8 @@ class NullPlant(Node):
         self.clock = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS)
         self.create_subscription(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
+        self.diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
+        self.create_timer(0.1, self._on_diag)  # step_index, as the real plant reports it (the bench's rate)
 
     def _on_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         if not self.started:
@@ -68,6 +70,10 @@ class NullPlant(Node):
             self._publish()
         resp.success = True
         return resp
+
+    def _on_diag(self) -> None:
+        st = DiagnosticStatus(name="plant_sim: null nodes", values=[KeyValue(key="step_index", value=str(self.k))])
+        self.diag.publish(DiagnosticArray(status=[st]))
 
     def _publish(self) -> None:
         ns = self.k * DT_NS
