@@ -14,10 +14,11 @@ at t_k = t0 + k dt (system clock, the plant's stamp clock) from the thread that 
     background(max_s): optional work done in the waiting time in slices (the composed layout's recording),
             returns False when there is none; it never delays a tick beyond its slice.
 
-After an overrun (a tick whose work ended past the next deadline) the tick of the latest deadline already
-passed runs at once, less than a period late; older passed deadlines are not repeated
-(eha_common.realtime.next_tick; the plant's own tick catches the skipped samples up and counts them as
-overruns). While ticks run back to back the executor is still served once every MAX_STARVE_S. Each second, and once
+After an overrun (a tick whose work ended past the next deadline) the passed deadlines are not repeated:
+the next tick is the next deadline ahead, or with `run_late` (a loop whose ring runs in `after_tick`) the
+latest deadline already passed, at once and less than a period late (eha_common.realtime.next_tick; the
+plant's own tick catches skipped samples up and counts them as overruns). While late ticks run back to back
+the executor is still served once every MAX_STARVE_S. Each second, and once
 at the end, the loop publishes its timing on /diagnostics as status 'paced loop: <node>' (lateness of the
 tick starts and period jitter of the starts, p50 / p99 / max in ms, and which real-time settings the OS
 granted), so a bag of the run holds them.
@@ -81,6 +82,7 @@ class PacedLoop:
         background: Callable[[float], bool] | None = None,
         spin_margin_s: float = SPIN_MARGIN_S,
         spin_min_s: float = 0.0,
+        run_late: bool = False,
         fifo_priority: int | None = FIFO_PRIORITY,
         cpus: tuple[int, ...] | None = None,
     ) -> None:
@@ -101,6 +103,7 @@ class PacedLoop:
         self._window_from = 0
         self.publish_failures = 0
         self.spin_min_s = float(spin_min_s)
+        self.run_late = bool(run_late)  # after an overrun: the latest passed deadline at once (next_tick)
         self._served = 0.0  # time.monotonic() of the last executor service inside the wait
 
     def _idle(self, timeout_s: float) -> None:
@@ -146,8 +149,8 @@ class PacedLoop:
             while not done():
                 deadline = t0_ns + k * period
                 if deadline <= clock() and time.monotonic() - self._served >= MAX_STARVE_S:
-                    # Ticks back to back (every one overran): no wait serves the executor; its timers and
-                    # services still get one event every MAX_STARVE_S.
+                    # Late ticks back to back (run_late, every one overran): no wait serves the executor;
+                    # its timers and services still get one event every MAX_STARVE_S.
                     self._served = time.monotonic()
                     self.executor.spin_once(timeout_sec=0.0)
                 start = self.pacer.wait_until(deadline)
@@ -159,7 +162,7 @@ class PacedLoop:
                     self._publish_failed(exc)
                 end = clock()
                 self.stats.add(deadline, start, end)
-                k = next_tick(k, end, t0_ns, period)
+                k = next_tick(k, end, t0_ns, period, run_late=self.run_late)
                 if time.monotonic() >= next_report:
                     next_report += _REPORT_PERIOD_S
                     self._report(final=False)

@@ -7,9 +7,9 @@ every wake-up delay), instead of executor timers. In CPython:
     DeadlinePacer.wait_until(t_k, idle)   calls `idle(timeout_s)` (e.g. an executor's spin_once) while more
                                           than `spin_margin` is left, then busy-waits the rest: a sleeping
                                           wake-up costs 50-100 us (more on a loaded machine), a poll does not.
-    next_tick(k, end, t0, dt)             the deadline index of the tick after tick k ended at `end`: k + 1,
-                                          or the latest deadline already passed (an overrun runs at once,
-                                          older passed deadlines are skipped).
+    next_tick(k, end, t0, dt, run_late)   the deadline index of the tick after tick k ended at `end`: k + 1,
+                                          or after an overrun the latest deadline already passed (run_late:
+                                          at once) or the next one ahead (the passed ones skipped).
     LatenessStats                         lateness l_k = (actual start of tick k) - t_k >= 0 [s] and period
                                           jitter |(s_k - s_{k-1}) - dt| [s] of the actual starts s_k; p50/p99/max.
     realtime_setup(...)                   gc.freeze + gc.disable (no collector pause inside a cycle),
@@ -111,23 +111,29 @@ def restore_scheduling(setup: RealtimeSetup) -> None:
         gc.unfreeze()
 
 
-def next_tick(k: int, end_ns: int, t0_ns: int, period_ns: int) -> int:
+def next_tick(k: int, end_ns: int, t0_ns: int, period_ns: int, *, run_late: bool) -> int:
     """Deadline index of the tick after tick k (deadline t0 + k dt) whose work ended at `end_ns`.
 
-    k + 1 while the loop keeps up. After an overrun (the work ended past deadline k + 1) the tick of the
-    LATEST deadline already passed, floor((end - t0) / dt), runs at once, late by less than one period, and
-    the older passed deadlines are skipped (never ticked more than a period late, never twice in a row for
-    one overrun). This keeps a 1.1 ms tick from costing a sample: the next one runs 0.1 ms late instead of
-    being dropped for the deadline after it. ros2_control's controller manager does either, by
-    `overruns.manage`: true skips to the next deadline ahead (a 1.1 ms tick drops one), false runs every
-    missed iteration back to back.
+    k + 1 while the loop keeps up. After an overrun (the work ended past deadline k + 1):
 
-    >>> next_tick(4, 4_900_000, 0, 1_000_000), next_tick(4, 5_100_000, 0, 1_000_000)
-    (5, 5)
-    >>> next_tick(4, 7_300_000, 0, 1_000_000)  # deadlines 5 and 6 skipped, 7 runs 0.3 ms late
-    7
+    run_late=True   the tick of the LATEST deadline already passed, floor((end - t0) / dt), runs at once,
+                    less than a period late; older passed deadlines are skipped. For a loop whose whole ring
+                    runs inside its tick (the composed layout): the late tick has its command, so a 1.1 ms
+                    tick costs 0.1 ms of lateness instead of a sample.
+    run_late=False  the next deadline still ahead, floor((end - t0) / dt) + 1: every passed deadline is
+                    skipped. For a loop whose command comes back through the executor (the plant in its own
+                    process): a late tick could not have it yet, and the skipped period is the waiting time in
+                    which it arrives.
+
+    ros2_control's controller manager has the same choice (`overruns.manage`: true skips to the next
+    deadline ahead, false runs every missed iteration back to back).
+
+    >>> [next_tick(4, end, 0, 1_000_000, run_late=True) for end in (4_900_000, 5_100_000, 7_300_000)]
+    [5, 5, 7]
+    >>> [next_tick(4, end, 0, 1_000_000, run_late=False) for end in (4_900_000, 5_100_000, 7_300_000)]
+    [5, 6, 8]
     """
-    return max(k + 1, (end_ns - t0_ns) // period_ns)
+    return max(k + 1, (end_ns - t0_ns) // period_ns + (0 if run_late else 1))
 
 
 class LatenessStats:

@@ -120,27 +120,31 @@ class _FakeClock:
         self.t += max(1, round(timeout_s * 1e9))
 
 
-def test_an_overrun_runs_the_next_tick_at_once_and_skips_only_deadlines_a_period_past(ctx) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize(
+    ("run_late", "expected_ms"),
+    [
+        # deadline 1: 0.3 ms of work; 2: 1.2 ms (ends at 3.2 ms); 4: 2.5 ms (ends at 6.5 ms)
+        (True, [1.0, 2.0, 3.2, 4.0, 6.5, 7.0]),  # 3 at once, 0.2 ms late; 5 skipped, 6 at once 0.5 ms late
+        (False, [1.0, 2.0, 4.0, 5.0, 8.0, 9.0]),  # 3 skipped, 4 on time; 6, 7 skipped after the tick of 5
+    ],
+)
+def test_after_an_overrun_the_loop_runs_late_or_skips_to_the_next_deadline(ctx, run_late, expected_ms) -> None:  # type: ignore[no-untyped-def]
     from eha_common.realtime import DeadlinePacer
 
     node = rclpy.create_node("overrun_rule", context=ctx)
     clock = _FakeClock()
     work_ms = [0.3, 1.2, 0.3, 2.5, 0.3, 0.3]  # tick work, by tick
-    ran: list[tuple[int, int]] = []  # (start ns, work index)
+    starts: list[int] = []
 
     def tick() -> None:
-        ran.append((clock(), len(ran)))
-        clock.t += round(work_ms[len(ran) - 1] * 1e6)
+        starts.append(clock())
+        clock.t += round(work_ms[len(starts) - 1] * 1e6)
 
-    loop = PacedLoop(_CountingExecutor(), node, tick, PERIOD_NS, fifo_priority=None)
+    exe = _CountingExecutor()
+    loop = PacedLoop(exe, node, tick, PERIOD_NS, run_late=run_late, fifo_priority=None)
     loop.pacer = DeadlinePacer(0.0, clock=clock, idle=clock.sleep)
     loop.prepare()
-    loop.run(0, 1, lambda: len(ran) >= len(work_ms))
-    # deadline 1: 0.3 ms; 2: 1.2 ms (ends at 3.2 ms); 3 runs at once, 0.2 ms late; 4: 2.5 ms (ends at 6.5 ms):
-    # deadline 5 is a period past and skipped, 6 runs at once 0.5 ms late; then 7 on time.
-    starts_ms = [t / 1e6 for t, _ in ran]
-    assert starts_ms == pytest.approx([1.0, 2.0, 3.2, 4.0, 6.5, 7.0])
-    summary = loop.stats.summary()
-    assert summary["lateness_max_ms"] == pytest.approx(0.5)
-    assert summary["ticks"] == 6
+    loop.run(0, 1, lambda: len(starts) >= len(work_ms))
+    assert [t / 1e6 for t in starts] == pytest.approx(expected_ms)
+    assert loop.stats.summary()["ticks"] == 6
     node.destroy_node()

@@ -78,20 +78,22 @@ def test_pacer_waits_coarsely_then_polls_to_the_deadline() -> None:
 
 
 @pytest.mark.parametrize(
-    ("end_ms", "expected"),
+    ("end_ms", "run_late", "skip"),
     [
-        (4.3, 5),  # kept up: the next deadline
-        (5.0, 5),  # ended exactly at the next deadline: it runs now, on time
-        (5.1, 5),  # overran by 0.1 ms: deadline 5 runs at once, 0.1 ms late, not skipped
-        (5.99, 5),
-        (6.0, 6),  # two deadlines passed: 5 skipped, 6 runs at once (on time)
-        (7.3, 7),  # 5 and 6 skipped, 7 runs 0.3 ms late
+        (4.3, 5, 5),  # kept up: the next deadline either way
+        (5.0, 5, 6),  # ended exactly at the next deadline: it runs now, on time / it is passed: skipped
+        (5.1, 5, 6),  # overran by 0.1 ms: deadline 5 runs at once, 0.1 ms late / skipped, 6 waited for
+        (5.99, 5, 6),
+        (6.0, 6, 7),  # two deadlines passed: 5 skipped, 6 runs at once (on time) / both skipped
+        (7.3, 7, 8),  # 5 and 6 skipped, 7 runs 0.3 ms late / 5, 6, 7 skipped
     ],
 )
-def test_next_tick_runs_the_latest_passed_deadline_at_once(end_ms: float, expected: int) -> None:
+def test_next_tick_after_an_overrun(end_ms: float, run_late: int, skip: int) -> None:
     # tick k = 4 of a loop with t0 = 3 ms, dt = 1 ms: deadline 4 is at 7 ms
     t0 = 3 * MS
-    assert next_tick(4, t0 + round(end_ms * MS), t0, MS) == expected
+    end = t0 + round(end_ms * MS)
+    assert next_tick(4, end, t0, MS, run_late=True) == run_late
+    assert next_tick(4, end, t0, MS, run_late=False) == skip
 
 
 def test_setup_falls_back_cleanly_and_restores_gc() -> None:

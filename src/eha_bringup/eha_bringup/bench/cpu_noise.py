@@ -8,8 +8,8 @@ the core's sibling, the hypervisor, the kernel's memory scanning). This probe me
     a fixed chunk of pure-Python arithmetic, calibrated to `work_s` (median) on this machine, is run at
     absolute deadlines t0 + k dt on the same pacing as the plant's loop (eha_common.realtime: SCHED_FIFO
     where allowed, collector frozen, the last 0.2 ms polled); after an overrun the latest passed deadline
-    runs at once and older ones are skipped (eha_common.realtime.next_tick, as PacedLoop): the skipped
-    deadlines are the probe's missed share.
+    runs at once and older ones are skipped (eha_common.realtime.next_tick, as the composed layout's
+    PacedLoop): the skipped deadlines are the probe's missed share.
 
     python -m eha_bringup.bench.cpu_noise --work-ms 0.47 --duration 20     # one JSON line
 
@@ -88,7 +88,7 @@ def probe(work_s: float, duration_s: float, period_s: float = 1e-3) -> dict[str,
             work[ticks] = end - start
             late[ticks] = start - deadline
             ticks += 1
-            k = next_tick(k, end, t0, period)
+            k = next_tick(k, end, t0, period, run_late=True)
     finally:
         restore_scheduling(setup)
     w = work[:ticks] / 1e6

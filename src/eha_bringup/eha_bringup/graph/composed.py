@@ -127,7 +127,8 @@ def realtime_loop(executor: Any, bus: IntraProcessBus, plant: Any) -> Any:
     from eha_common.paced_loop import SPIN_MIN_S, PacedLoop
 
     # The ring runs through the bus (after_tick), not the executor: the executor's timers and services may wait
-    # for room in the period (spin_min_s) instead of making the next tick late.
+    # for room in the period (spin_min_s) instead of making the next tick late, and a tick that overran is
+    # followed at once by the next one, late, which finds its command in (run_late): no sample is lost to it.
     loop = PacedLoop(
         executor,
         plant,
@@ -136,6 +137,7 @@ def realtime_loop(executor: Any, bus: IntraProcessBus, plant: Any) -> Any:
         after_tick=bus.drain,
         background=bus.drain_taps,
         spin_min_s=SPIN_MIN_S,
+        run_late=True,
     )
     loop.prepare()
     return loop
