@@ -33,7 +33,9 @@ from typing import Any
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--steps", type=int, default=3000, help="lockstep cycles per measurement (default 3000)")
+    # 10 000: a window of ~4 s composed, ~18 s as 4 processes; with 3000 (~1.2 s composed) one slow second of
+    # this shared machine moved the composed figure from ~2600 to ~1700.
+    p.add_argument("--steps", type=int, default=10_000, help="lockstep cycles per measurement (default 10000)")
     p.add_argument(
         "--duration", type=float, default=60.0, help="length of each realtime run in s (default 60, the target's)"
     )
