@@ -147,4 +147,7 @@ def test_after_an_overrun_the_loop_runs_late_or_skips_to_the_next_deadline(ctx, 
     loop.run(0, 1, lambda: len(starts) >= len(work_ms))
     assert [t / 1e6 for t in starts] == pytest.approx(expected_ms)
     assert loop.stats.summary()["ticks"] == 6
+    # A late tick has had no wait: the executor is served before it once MAX_STARVE_S passed without (the
+    # first late tick here; the second comes within 0.1 s of real time). Skipping, every tick has its wait.
+    assert exe.spins == ([0.0] if run_late else [])
     node.destroy_node()

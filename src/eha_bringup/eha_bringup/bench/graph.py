@@ -3,8 +3,8 @@
 Lockstep (no recorder): control cycles per wall second of the real four-node graph as 4 processes and
 composed (one process, in-process bus), of the null nodes passing the same message set (no math), and of
 the minimal ring (4 trivial nodes, ONE reused JointState per hop: the middleware's ceiling), in both layouts.
-The rate is the steady one, read from the plant's own /diagnostics (step_index against the writer's
-reception time): the bench subscribes to nothing on the ring (a reader of /eha/command in another
+The rate is the steady one, read from the plant's own /diagnostics (step_index against the time each
+report is received): the bench subscribes to nothing on the ring (a reader of /eha/command in another
 process would make the composed graph serialise and send every command over DDS, which `eha run` does
 not: ~25 % of its cycles, measured), and start-up and the last partial report are left out.
 
