@@ -25,3 +25,7 @@ class ConfigFileError(EhaError):
 
 class InvalidCommandError(EhaError, ValueError):
     """A motor command given to the plant core is not a finite voltage (filter it with CommandGuard)."""
+
+
+class WireError(EhaError, ValueError):
+    """A payload is not a valid CDR encoding of the expected message type; the message names the field."""

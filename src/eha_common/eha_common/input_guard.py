@@ -46,9 +46,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message
 
-from eha_common import messages, topics
+from eha_common import messages, topics, wire
+from eha_common.errors import WireError
 from eha_common.sources import TOLERANCE_KEY, expected_sources, qualified
 from eha_common.stamp_gate import NS_PER_S, StampGate, StampRules, Verdict
 
@@ -88,6 +88,7 @@ class TaggedPublisher:
         me = (node.get_name(), node.get_namespace())
         before = {gid_hex(i.endpoint_gid) for i in node.get_publishers_info_by_topic(topic) if _who(i) == me}
         self.publisher: Publisher = node.create_publisher(msg_type, topic, qos)
+        wire.publish_encoded(self.publisher)  # over DDS as CDR bytes encoded here (eha_common.wire)
         mine = [gid_hex(i.endpoint_gid) for i in node.get_publishers_info_by_topic(topic) if _who(i) == me]
         new = [g for g in mine if g not in before]
         self.gid = new[0] if new else (mine[0] if mine else "")
@@ -192,8 +193,9 @@ class InputGuard:
         """create_subscription with the guard in front of `callback` (module docstring).
 
         A pinned topic with a header is subscribed raw: the writer tag and the stamp are read from the CDR bytes
-        and only an admitted sample is deserialized, so a foreign sample costs a few byte comparisons, not a
-        message conversion (a flood then cannot starve the node's executor as easily).
+        and only an admitted sample is decoded (eha_common.wire: a payload that is no valid encoding is counted
+        as malformed), so a foreign sample costs a few byte comparisons, not a message conversion (a flood then
+        cannot starve the node's executor as easily).
         """
         if stamped and topic in self._pins:
             on_raw = self.wrap_raw(msg_type, topic, callback, validate)
@@ -267,6 +269,7 @@ class InputGuard:
         pin = self._pins[topic]
         gate = self.gate
         lockstep = self._lockstep
+        decode = wire.decode
         inner = self.wrap(topic, callback, validate, stamped=True)  # registers the trusted path for tests
         del inner
 
@@ -286,7 +289,11 @@ class InputGuard:
                 ns = sec * NS_PER_S + nsec if sec >= 0 and nsec < NS_PER_S else None
                 if gate.check(topic, ns, 0 if lockstep else time.monotonic_ns()) is not Verdict.OK:
                     return
-                msg = deserialize_message(data, msg_type)
+                try:
+                    msg = decode(data, msg_type)
+                except WireError as exc:
+                    self._malformed(topic, str(exc))
+                    return
                 if tag is not None:
                     head = msg.header
                     head.frame_id = split_tag(head.frame_id)[0]

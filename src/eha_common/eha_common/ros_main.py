@@ -5,17 +5,39 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import rclpy
 import yaml
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from eha_common.errors import ConfigFileError, ParameterError
 from eha_common.schema import _Loader
 
 EXIT_BAD_PARAMETER = 2
+SPIN_SLICE_S = 0.1  # s: the longest a node's spin goes without looking at rclpy.ok() (shutdown)
+
+
+class Spinner:
+    """Serve an EventsExecutor's events for a slice of time in one call.
+
+    `spin_once(timeout)` returns after one event: a node taking six messages a cycle goes back and forth
+    between Python and the executor six times, and each return and re-entry costs more than the event's own
+    dispatch. `spin_until_future_complete` with a future that never completes serves every event in the slice
+    inside the executor (this rclpy build's `spin()` takes no timeout and then ignores SIGTERM). 4-process
+    lockstep ring, alternated runs: +7-29 % cycles per second (docs/performance.md).
+    """
+
+    def __init__(self, executor: Any) -> None:  # an EventsExecutor (a factory function, not a type, for mypy)
+        self._executor = executor
+        self._never = Future()
+
+    def spin_for(self, timeout_s: float = SPIN_SLICE_S) -> None:
+        """Serve events for `timeout_s` s (returns early only when the context shuts down)."""
+        self._executor.spin_until_future_complete(self._never, timeout_s)
 
 
 def check_params_files(args: Sequence[str]) -> None:
@@ -74,9 +96,10 @@ def spin_node(
         executor.add_node(node)
         if run is not None:
             run(executor, node)
+        spinner = Spinner(executor)
         while rclpy.ok():
             try:
-                executor.spin_once(timeout_sec=0.1)
+                spinner.spin_for()
             except RuntimeError:
                 # EventsExecutor race at Ctrl-C / SIGTERM: an event converted while the context shuts down
                 # ("Unable to convert call argument '0'"). Only then is it a clean stop; otherwise re-raise.

@@ -39,7 +39,7 @@ from scipy.stats import chi2
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool, String
 
-from eha_common import messages, topics
+from eha_common import messages, topics, wire
 from eha_common.command_guard import CommandGuard, CommandStatus
 from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
@@ -416,6 +416,7 @@ class ObserverNode(Node):
         self._isolated_names: str | None = None  # last value on ISOLATED_SENSORS (None: nothing sent yet)
         self._isolated_since: dict[str, float] = {}  # sensor -> sample time s of its isolation
         self._pub_isolation = self.create_publisher(JointState, topics.ISOLATION, topics.RELIABLE_QOS)
+        wire.publish_encoded(self._pub_isolation)
         self._pub_isolated = self.create_publisher(String, topics.ISOLATED_SENSORS, topics.LATCHED_QOS)
 
     def _publish_isolation(self, stamp_ns: int, iso: IsolationOutput) -> None:

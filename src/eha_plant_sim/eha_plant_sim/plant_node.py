@@ -46,7 +46,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 
-from eha_common import messages, topics
+from eha_common import messages, topics, wire
 from eha_common.command_guard import CommandGuard, CommandStatus
 from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
@@ -127,6 +127,8 @@ class PlantSimNode(Node):
         self._pub_applied = guard.create_publisher(JointState, topics.APPLIED_INPUT, topics.SENSOR_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, topics.CLOCK_QOS) if self._lockstep else None
+        if self._pub_clock is not None:
+            wire.publish_encoded(self._pub_clock)  # CDR encoded here, as the tagged publishers' (eha_common.wire)
         guard.subscribe(JointState, topics.COMMAND, self._on_command, topics.RELIABLE_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/stop", self._on_stop)

@@ -25,13 +25,13 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from eha_common.errors import EhaError
+from eha_common.wire import joint_struct
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -93,32 +93,6 @@ class _Writer:
         self.string(frame_id)
 
 
-@lru_cache(maxsize=64)
-def _joint_struct(frame_id: str, names: tuple[str, ...], counts: tuple[int, int, int]) -> struct.Struct:
-    """struct layout of a JointState with these constant parts; packs (sec, nsec, *values)."""
-    fmt = ["<4s", "i", "I"]
-    pos = 8  # relative to the end of the encapsulation header
-
-    def const_string(s: str) -> None:
-        nonlocal pos
-        b = s.encode()
-        fmt.append(f"{(-pos) % 4}xI{len(b) + 1}s")
-        pos += (-pos) % 4 + 4 + len(b) + 1
-
-    const_string(frame_id)
-    fmt.append(f"{(-pos) % 4}xI")
-    pos += (-pos) % 4 + 4
-    for n in names:
-        const_string(n)
-    for c in counts:
-        fmt.append(f"{(-pos) % 4}xI")
-        pos += (-pos) % 4 + 4
-        if c:
-            fmt.append(f"{(-pos) % 8}x{c}d")
-            pos += (-pos) % 8 + 8 * c
-    return struct.Struct("".join(fmt))
-
-
 def encode_joint_state(
     stamp_ns: int,
     names: Sequence[str],
@@ -129,7 +103,7 @@ def encode_joint_state(
 ) -> bytes:
     """CDR bytes of a sensor_msgs/JointState (little endian)."""
     nm = tuple(names)
-    st = _joint_struct(frame_id, nm, (len(position), len(velocity), len(effort)))
+    st = joint_struct(frame_id, nm, (len(position), len(velocity), len(effort)))
     sec, nsec = divmod(int(stamp_ns), NS_PER_S)
     args: list[Any] = [ENCAPSULATION_LE, sec, nsec, len(frame_id.encode()) + 1, frame_id.encode() + b"\x00", len(nm)]
     for n in nm:

@@ -31,6 +31,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from eha_common import topics
+from eha_common.ros_main import Spinner
 
 _NS = 1_000_000_000
 DT_NS = 1_000_000
@@ -319,8 +320,9 @@ def main(argv: list[str] | None = None) -> int:
             while rclpy.ok() and not plant.started:
                 ex.spin_once(timeout_sec=0.01)
             PacedLoop(ex, plant, plant.tick, DT_NS).run(plant.t0_ns, 1, lambda: not rclpy.ok())
+        spinner = Spinner(ex)  # as the real nodes spin (eha_common.ros_main)
         while rclpy.ok():
-            ex.spin_once(timeout_sec=0.1)
+            spinner.spin_for()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

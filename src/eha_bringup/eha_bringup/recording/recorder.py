@@ -28,7 +28,6 @@ In-process use (the graph runner):
 from __future__ import annotations
 
 import shutil
-import struct
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -48,6 +47,7 @@ from eha_bringup.bag.message_types import message_class
 from eha_bringup.bag.qos import RECORDING_DEPTH, matching_qos, to_rosbags_qos
 from eha_bringup.bag.writer_process import WriterProcess
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
+from eha_common import wire
 from eha_common.input_guard import InputGuard
 from eha_common.sources import RING_SOURCES
 
@@ -474,65 +474,13 @@ class BagRecorder:
         self.destroy()
 
 
-def _joint_layout(frame_id: str, names: tuple[str, ...], counts: tuple[int, int, int]) -> tuple[Any, tuple[Any, ...]]:
-    """(pack, constant head) of one JointState layout: pack(ENC, sec, nsec, *head, *pos, nv, *vel, ne, *eff)."""
-    head: list[Any] = [len(frame_id.encode()) + 1, frame_id.encode() + b"\x00", len(names)]
-    for n in names:
-        b = n.encode()
-        head += [len(b) + 1, b + b"\x00"]
-    head.append(counts[0])
-    return cdr._joint_struct(frame_id, names, counts).pack, tuple(head)
-
-
-_JOINT_LAYOUTS: dict[tuple[Any, ...], tuple[Any, tuple[Any, ...]]] = {}
-_ENC = cdr.ENCAPSULATION_LE
-
-
-def _encode_joint_state(m: Any) -> bytes:
-    """cdr.encode_joint_state of a message object, with its layout (frame, names, lengths) cached: ~3x faster."""
-    h = m.header
-    st = h.stamp
-    pos, vel, eff = m.position, m.velocity, m.effort
-    key = (h.frame_id, len(pos), len(vel), len(eff), *m.name)
-    hit = _JOINT_LAYOUTS.get(key)
-    if hit is None:
-        hit = _JOINT_LAYOUTS[key] = _joint_layout(key[0], tuple(key[4:]), (key[1], key[2], key[3]))
-    pack, head = hit
-    return pack(_ENC, st.sec, st.nanosec, *head, *pos, len(vel), *vel, len(eff), *eff)  # type: ignore[no-any-return]
-
-
-_PRESSURE_LAYOUTS: dict[str, tuple[Any, int, bytes]] = {}
-
-
-def _encode_fluid_pressure(m: Any) -> bytes:
-    """cdr.encode_fluid_pressure of a message object (header, fluid_pressure, variance), layout cached."""
-    h = m.header
-    frame = h.frame_id
-    hit = _PRESSURE_LAYOUTS.get(frame)
-    if hit is None:
-        b = frame.encode() + b"\x00"
-        pad = (-(8 + 4 + len(b))) % 8
-        hit = _PRESSURE_LAYOUTS[frame] = (struct.Struct(f"<4siII{len(b)}s{pad}xdd").pack, len(b), b)
-    pack, n, b = hit
-    st = h.stamp
-    return pack(_ENC, st.sec, st.nanosec, n, b, m.fluid_pressure, m.variance)  # type: ignore[no-any-return]
-
-
-def _encode_clock(m: Any) -> bytes:
-    return cdr.encode_clock(int(m.clock.sec) * 1_000_000_000 + int(m.clock.nanosec))
-
-
-def _encode_bool(m: Any) -> bytes:
-    return cdr.encode_bool(bool(m.data))
-
-
 # Message types the in-process recording encodes itself (the wire format of rmw_fastrtps, bag/cdr.py); others
 # go through DDS (rclpy's serialize_message is unsafe for empty sequences, see the module doc).
 LOCAL_ENCODERS: dict[str, Callable[[Any], bytes]] = {
-    cdr.JOINT_STATE: _encode_joint_state,
-    cdr.FLUID_PRESSURE: _encode_fluid_pressure,
-    cdr.CLOCK: _encode_clock,
-    cdr.BOOL: _encode_bool,
+    cdr.JOINT_STATE: wire.encode_joint_state,
+    cdr.FLUID_PRESSURE: wire.encode_fluid_pressure,
+    cdr.CLOCK: wire.encode_clock,
+    cdr.BOOL: wire.encode_bool,
 }
 
 
