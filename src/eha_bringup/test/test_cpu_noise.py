@@ -12,12 +12,15 @@ from eha_bringup.bench import cpu_noise
 from eha_common.errors import ParameterError
 
 
-def test_work_longer_than_two_periods_misses_every_other_deadline_at_least():
-    # A tick of ~2.5 periods ends past the next two deadlines: only the later one is started (at once, as
-    # PacedLoop), so at most one deadline in two is started: missed share >= 1/2 whatever the machine does.
+def test_work_longer_than_a_period_starts_one_deadline_per_tick_length():
+    # Ticks of w > 1 periods run back to back, each at the latest deadline already passed (the composed
+    # loop's rule, PacedLoop(run_late=True)): one deadline in w is started, so the missed share is at least
+    # 1 - 1/w (stalls only add to it). w is the measured work: the 2.5 ms calibrated under one load can run
+    # faster or slower under another (1.7 ms in one full-suite run: missed 0.405 = 1 - 1/1.7).
     out = cpu_noise.probe(2.5e-3, 0.2)
-    assert out["missed_share"] >= 0.5
-    assert out["work_p50_ms"] > 1.0  # calibrated near 2.5 ms: never below one period
+    w = out["work_p50_ms"]  # in periods of 1 ms
+    assert w > 1.0  # calibrated near 2.5 ms: never below one period
+    assert out["missed_share"] >= 1.0 - 1.0 / w - 0.1
     assert out["work_p50_ms"] <= out["work_p99_ms"] <= out["work_max_ms"]
     assert 0.0 <= out["slow_share"] <= 1.0
     assert out["work_target_ms"] == pytest.approx(2.5)
