@@ -3,8 +3,8 @@
 Between processes every sample crosses rclpy's conversion layer twice. Publishing a message object converts
 it field by field into a C struct, which rmw then serialises; taking one deserialises into a C struct and
 builds the Python message through the generated constructors (a JointState builds two Headers and three
-Times on the way). Measured here, with a reader in another process: deserialising a JointState ~34 us, a
-FluidPressure ~26 us; publishing a JointState object ~53 us against ~44 us for its CDR bytes
+Times on the way). Measured here, with a reader in another process: deserialising a JointState 17-34 us, a
+FluidPressure 24-26 us; publishing a JointState object ~53 us against ~44 us for its CDR bytes
 (docs/performance.md). The four nodes take ~11 and send ~14 such messages a cycle.
 
 This module does both conversions for the types of the per-sample path (sensor_msgs/JointState,
@@ -23,7 +23,8 @@ sensor_msgs/FluidPressure, rosgraph_msgs/Clock, std_msgs/Bool) with cached `stru
   as they are), and nothing while no reader is matched on a volatile topic; a message the encoder cannot
   take (a value out of its field's range) goes through rclpy's own publish, as before.
 
-Pure Python and ROS-free apart from the message classes; the bag codec (eha_bringup.bag.cdr) shares the
+Pure Python; rclpy only for the fallback deserialiser, the QoS enum and the publish itself. The bag codec
+(eha_bringup.bag.cdr, ROS-free, decoding into its own records and whole topics at once) shares the
 JointState layout (`joint_struct`).
 """
 
