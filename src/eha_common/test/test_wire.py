@@ -251,3 +251,37 @@ def test_nothing_is_sent_while_no_reader_is_matched_except_on_latched_topics() -
     assert wire.publish_encoded(latched)
     latched.publish(msgs[0])
     assert latched.sent == [wire.encode(msgs[0])] and latched.counts == 0
+
+
+@pytest.mark.ros
+def test_the_input_guard_counts_a_broken_payload_as_malformed_and_delivers_the_rest():
+    from rclpy.node import Node
+
+    from eha_common.input_guard import InputGuard
+    from eha_common.testing import private_context
+
+    with private_context() as ctx:
+        plant = Node("plant_sim", context=ctx)  # the expected source of the position (eha_common.sources)
+        node = Node("observer", context=ctx)
+        try:
+            pub = InputGuard(plant, {"stamps.tolerance": 1.0}, (), dt=1e-3, lockstep=True).create_publisher(
+                JointState, topics.POSITION, topics.SENSOR_QOS
+            )
+            guard = InputGuard(node, {"stamps.tolerance": 1.0}, (topics.POSITION,), dt=1e-3, lockstep=True)
+            got: list[JointState] = []
+            on_raw = guard.wrap_raw(JointState, topics.POSITION, got.append)
+            sent = [pub.tag(_joint(k * 1_000_000, "", ["piston"], [0.25 + k], [], [])) for k in range(3)]
+            payloads = [wire.encode(m) for m in sent]
+            on_raw(payloads[0])
+            # sample 1 with its header intact (tag, stamp) but a name count beyond the payload
+            frame_len = struct.unpack_from("<I", payloads[1], 12)[0]
+            names_at = 16 + frame_len + (-(16 + frame_len)) % 4
+            on_raw(_with_u32(payloads[1], names_at, 1_000_000))
+            on_raw(payloads[2])
+            assert [m.position[0] for m in got] == [0.25, 2.25]
+            assert [m.header.frame_id for m in got] == ["", ""]  # the writer tag is stripped
+            assert guard.counters.malformed == {topics.POSITION: 1}
+            assert guard.counters.callback_errors == 0 and guard.counters.foreign == {}
+        finally:
+            node.destroy_node()
+            plant.destroy_node()
