@@ -53,26 +53,36 @@ def _layout_matches() -> bool:
 DIRECT = _layout_matches()  # False: each factory calls the generated constructor (same message, slower)
 
 
-def stamp(ns: int) -> Time:
-    """builtin_interfaces/Time of an integer time in ns (sec = ns // 1e9, nanosec = the rest)."""
+def time_of(sec: int, nanosec: int) -> Time:
+    """builtin_interfaces/Time with these two fields as they are (a decoded payload's)."""
     if not DIRECT:
-        return Time(sec=ns // _NS, nanosec=ns % _NS)
+        return Time(sec=sec, nanosec=nanosec)
     t = _new(Time)
     t._check_fields = False
-    t._sec = ns // _NS
-    t._nanosec = ns % _NS
+    t._sec = sec
+    t._nanosec = nanosec
     return t
+
+
+def stamp(ns: int) -> Time:
+    """builtin_interfaces/Time of an integer time in ns (sec = ns // 1e9, nanosec = the rest)."""
+    return time_of(ns // _NS, ns % _NS)
+
+
+def header_at(t: Time, frame_id: str = "") -> Header:
+    """std_msgs/Header with stamp `t` (shared, not copied) and `frame_id`."""
+    if not DIRECT:
+        return Header(stamp=t, frame_id=frame_id)
+    h = _new(Header)
+    h._check_fields = False
+    h._stamp = t
+    h._frame_id = frame_id
+    return h
 
 
 def header(stamp_ns: int, frame_id: str = "") -> Header:
     """std_msgs/Header stamped `stamp_ns` (ns) with `frame_id`."""
-    if not DIRECT:
-        return Header(stamp=stamp(stamp_ns), frame_id=frame_id)
-    h = _new(Header)
-    h._check_fields = False
-    h._stamp = stamp(stamp_ns)
-    h._frame_id = frame_id
-    return h
+    return header_at(stamp(stamp_ns), frame_id)
 
 
 def joint_state(
@@ -86,13 +96,28 @@ def joint_state(
     the three float sequences (copied into array('d'), as the generated setters store them)."""
     if not DIRECT:
         return JointState(header=header, name=name, position=position, velocity=velocity, effort=effort)
+    return joint_state_of_arrays(
+        header, name, array.array(_DOUBLES, position), array.array(_DOUBLES, velocity), array.array(_DOUBLES, effort)
+    )
+
+
+def joint_state_of_arrays(
+    header: Header,
+    name: list[str],
+    position: array.array[float],
+    velocity: array.array[float],
+    effort: array.array[float],
+) -> JointState:
+    """sensor_msgs/JointState holding these arrays('d') themselves, not copies (a decoded payload: eha_common.wire)."""
+    if not DIRECT:
+        return JointState(header=header, name=name, position=position, velocity=velocity, effort=effort)
     m = _new(JointState)
     m._check_fields = False
     m._header = header
     m._name = name
-    m._position = array.array(_DOUBLES, position)
-    m._velocity = array.array(_DOUBLES, velocity)
-    m._effort = array.array(_DOUBLES, effort)
+    m._position = position
+    m._velocity = velocity
+    m._effort = effort
     return m
 
 

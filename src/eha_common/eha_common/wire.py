@@ -16,7 +16,7 @@ sensor_msgs/FluidPressure, rosgraph_msgs/Clock, std_msgs/Bool) with cached `stru
   sequence its count alone. Byte for byte what rmw_fastrtps sends (test_wire; rclpy's serialize_message
   appends uninitialised bytes after an empty trailing sequence instead);
 - `decode(data, cls)`: a message object equal (`==`) to rclpy's `deserialize_message(data, cls)`, built
-  as `eha_common.messages` builds fresh ones (slots filled directly). Big-endian payloads, other types
+  by `eha_common.messages` as fresh ones are (slots filled directly). Big-endian payloads, other types
   and a rosidl with another class layout go through rclpy's deserialiser. A payload that is not a valid
   encoding raises WireError naming the field where it breaks (trailing bytes are ignored, as rmw does);
 - `publish_encoded(publisher)`: makes `publisher.publish(msg)` send `encode(msg)` (rclpy publishes bytes
@@ -39,13 +39,12 @@ from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Bool, Header
+from std_msgs.msg import Bool
 
 from eha_common import messages
 from eha_common.errors import WireError
@@ -53,7 +52,6 @@ from eha_common.errors import WireError
 ENCAPSULATION_LE = b"\x00\x01\x00\x00"
 _HDR = 4  # encapsulation header bytes; alignment is relative to its end
 RECOUNT_S = 0.1  # s: how often a publisher with matched readers counts them again (publish_encoded)
-_new = object.__new__
 _STAMP = struct.Struct("<iI")  # stamp.sec, stamp.nanosec
 _U32 = struct.Struct("<I")
 _TWO_F64 = struct.Struct("<dd")
@@ -239,15 +237,7 @@ def _header(data: bytes, what: str) -> tuple[Any, int]:
         raise WireError(f"{what}: payload of {end} bytes is shorter than a header")
     sec, nsec = _STAMP.unpack_from(data, 4)
     frame, p = _string(data, 12, end, what, "header.frame_id")
-    t = _new(Time)
-    t._check_fields = False
-    t._sec = sec
-    t._nanosec = nsec
-    h = _new(Header)
-    h._check_fields = False
-    h._stamp = t
-    h._frame_id = frame
-    return h, p
+    return messages.header_at(messages.time_of(sec, nsec), frame), p
 
 
 def _doubles(data: bytes, p: int, end: int, what: str, field: str) -> tuple[array.array[float], int]:
@@ -287,14 +277,7 @@ def decode_joint_state(data: bytes) -> JointState:
     position, p = _doubles(data, p, end, what, "position")
     velocity, p = _doubles(data, p, end, what, "velocity")
     effort, p = _doubles(data, p, end, what, "effort")
-    m = _new(JointState)
-    m._check_fields = False
-    m._header = header
-    m._name = names
-    m._position = position
-    m._velocity = velocity
-    m._effort = effort
-    return m
+    return messages.joint_state_of_arrays(header, names, position, velocity, effort)
 
 
 def decode_fluid_pressure(data: bytes) -> FluidPressure:
@@ -305,12 +288,7 @@ def decode_fluid_pressure(data: bytes) -> FluidPressure:
     if p + 16 > len(data):
         raise WireError(f"{what}: payload of {len(data)} bytes ends inside 'fluid_pressure' (byte {p})")
     value, variance = _TWO_F64.unpack_from(data, p)
-    m = _new(FluidPressure)
-    m._check_fields = False
-    m._header = header
-    m._fluid_pressure = value
-    m._variance = variance
-    return m
+    return messages.fluid_pressure(header, value, variance)
 
 
 DECODERS: dict[type, Callable[[bytes], Any]] = {JointState: decode_joint_state, FluidPressure: decode_fluid_pressure}
