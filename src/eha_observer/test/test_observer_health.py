@@ -178,12 +178,14 @@ def test_backwards_stamps_and_a_dropped_burst_then_a_silent_stream(ctx: Any, run
         # only a re-publish of the latest stamp is answered again), nothing is published, nothing changes.
         assert not testing.spin_until(rig.exe, lambda: len(rig.estimates) > n, 0.2)
         assert rig.node.input_guard.gate.dropped() >= 8  # the four parts of each old sample
-        # The stream stops: the diagnostics name the silent inputs.
+        # The stream stops: the diagnostics name the silent inputs. The four parts of the last sample reach
+        # their callbacks a few ms apart under load, so one diagnostics tick may name only the first ones
+        # silent: wait for the tick that names all five (in schema order).
+        all_silent = "position,p1,p_head,p_rod,command"
         assert testing.spin_until(
-            rig.exe, lambda: bool(rig.diag) and "position" in rig.diag_kv().get("silent_inputs", ""), 5.0
-        )
+            rig.exe, lambda: bool(rig.diag) and rig.diag_kv().get("silent_inputs", "") == all_silent, 5.0
+        ), rig.diag_kv().get("silent_inputs") if rig.diag else "no diagnostics"
         assert rig.diag[-1].level == DiagnosticStatus.WARN and "silent" in rig.diag[-1].message
-        assert rig.diag_kv()["silent_inputs"] == "position,p1,p_head,p_rod,command"
     finally:
         rig.close()
 
