@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import os
 import re
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -20,7 +22,9 @@ from sensor_msgs.msg import FluidPressure, JointState
 from eha_bringup.bag import cdr
 from eha_bringup.bag.reader import open_bag
 from eha_bringup.bag.synthetic import write_closed_loop_bag
-from eha_bringup.graph.testing import eha, ros_env
+from eha_bringup.graph.testing import Proc, eha, ros_env
+from eha_bringup.recording.playback import build_schedule
+from eha_bringup.recording.player import BagPlayer
 from eha_common import testing, topics
 
 pytestmark = pytest.mark.ros
@@ -76,8 +80,11 @@ class Listener:
 
         return on
 
-    def spin_while(self, proc, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-def]
+    def spin_while(self, proc, timeout: float = 30.0, reliable: int = 0) -> None:  # type: ignore[no-untyped-def]
         testing.spin_until(self.exe, lambda: proc.p.poll() is not None, timeout)
+        # The player exits once this reader acknowledged every reliable message (eha play
+        # --wait-for-all-acked); taking them out of the reader's history may still take a moment here.
+        testing.spin_until(self.exe, lambda: len(self.got.get(topics.COMMAND, ())) >= reliable, 10.0)
         testing.spin_until(self.exe, lambda: False, 0.3)  # what is still in flight
 
     def close(self) -> None:
@@ -103,7 +110,7 @@ def test_plays_recorded_bytes_with_the_offered_qos_at_no_more_than_the_rate(bag:
                 return all(infos.values())
 
             assert testing.spin_until(lis.exe, publishers_seen, 20.0), proc.text()
-            lis.spin_while(proc)
+            lis.spin_while(proc, reliable=len(want[topics.COMMAND]))
             assert proc.wait() == 0, proc.text()
         finally:
             lis.close()
@@ -120,6 +127,47 @@ def test_plays_recorded_bytes_with_the_offered_qos_at_no_more_than_the_rate(bag:
     assert m, proc.text()
     assert float(m.group(2)) <= 1.5 * 1.01  # the schedule is a lower bound on the wall time
     assert digest(bag) == before
+
+
+# A reliable reader in a process of its own that never takes its messages: its middleware's threads
+# still acknowledge what arrives in its history, unless the whole process is stopped.
+SILENT_READER = """
+import sys, time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node("silent_reader")
+qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+node.create_subscription(JointState, sys.argv[1], lambda data: None, qos, raw=True)
+print("ready", flush=True)
+while True:
+    time.sleep(1.0)
+"""
+
+
+def test_the_player_holds_until_its_reliable_readers_acknowledged_every_message(bag: Path) -> None:
+    env = ros_env()
+    reader = Proc([sys.executable, "-c", SILENT_READER, topics.COMMAND], env)
+    try:
+        reader.wait_line(r"^ready$", 30.0, "out")
+        with testing.private_context(int(env["ROS_DOMAIN_ID"])) as ctx, open_bag(bag) as b:
+            player = BagPlayer(build_schedule(b, [topics.COMMAND]), context=ctx, rate=20.0)
+            try:
+                assert player.wait_for_subscribers(20.0) == [], reader.text()
+                os.kill(reader.p.pid, signal.SIGSTOP)  # the reader can acknowledge nothing now
+                summary = player.play()
+                assert summary.published == {topics.COMMAND: len(player.schedule)}
+                t0 = time.monotonic()
+                assert player.wait_for_acked(0.5) == [topics.COMMAND]
+                assert time.monotonic() - t0 >= 0.45  # it waited the timeout out, not less
+                os.kill(reader.p.pid, signal.SIGCONT)
+                assert player.wait_for_acked(20.0) == []  # resumed: every message acknowledged
+            finally:
+                player.destroy()
+    finally:
+        if reader.p.poll() is None:
+            os.kill(reader.p.pid, signal.SIGCONT)
+        reader.kill()
 
 
 def test_clock_from_header_stamps_and_loop_until_sigint(tmp_path: Path) -> None:
@@ -165,3 +213,5 @@ def test_bad_input_is_named(bag: Path, tmp_path: Path) -> None:
     assert p.wait() == 2 and "has no topic /eha/not/there (topics in the bag:" in p.text()
     p = eha("play", str(bag), "--rate", "0", env=env)
     assert p.wait() == 2 and "--rate must be > 0" in p.text()
+    p = eha("play", str(bag), "--wait-for-all-acked", "nan", env=env)
+    assert p.wait() == 2 and "--wait-for-all-acked must be >= 0 s" in p.text()

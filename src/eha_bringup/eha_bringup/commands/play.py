@@ -51,6 +51,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="wait up to S seconds until every played topic (but /clock) has a subscriber",
     )
     p.add_argument(
+        "--wait-for-all-acked",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="at the end, wait up to S seconds until the reliable readers have acknowledged every message "
+        "(default 5; 0: exit at once, the last messages may not reach a reader that is behind)",
+    )
+    p.add_argument(
         "--namespace",
         metavar="NS",
         help="publish every played topic under NS (e.g. /replay: /eha/command -> /replay/eha/command)",
@@ -104,9 +112,9 @@ def topic_mapping(names: list[str], namespace: str | None, remaps: list[str]) ->
 def run(args: argparse.Namespace) -> int:
     if not args.rate > 0:
         raise CommandError(f"--rate must be > 0, got {args.rate}")
-    for name in ("start", "delay"):
-        if getattr(args, name) < 0:
-            raise CommandError(f"--{name} must be >= 0 s")
+    for name in ("start", "delay", "wait_for_all_acked"):
+        if not getattr(args, name) >= 0:  # NaN too
+            raise CommandError(f"--{name.replace('_', '-')} must be >= 0 s")
     from eha_bringup.bag.reader import open_bag
     from eha_bringup.recording.playback import build_schedule, select_topics
 
@@ -182,6 +190,14 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
         summary = player.play(lambda: bool(stop))
         if stop:
             summary.stopped = f"stopped by {signal.Signals(stop[0]).name}"
+        elif args.wait_for_all_acked > 0:
+            pending = player.wait_for_acked(args.wait_for_all_acked)
+            if pending:
+                print(
+                    f"eha play: not acknowledged by every reader after {args.wait_for_all_acked:g} s: "
+                    f"{', '.join(pending)} (a reader may lack the last messages)",
+                    file=sys.stderr,
+                )
         print(summary.describe(sched, args.rate), flush=True)
         return 0
     finally:

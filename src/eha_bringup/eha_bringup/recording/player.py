@@ -8,7 +8,9 @@ a rosgraph_msgs/Clock equal to each new header stamp is published before the fir
 
 Timing: message i is due at t_start + (time_i - time_0) / rate (wall clock, time.monotonic); the player
 sleeps until then and publishes. It has no callbacks, so it does not need spinning. Lateness (how far
-behind its due time a message went out) is reported in the summary.
+behind its due time a message went out) is reported in the summary. At the end, `wait_for_acked` holds
+the node until its reliable readers have acknowledged every message (a reliable writer destroyed earlier
+may take its last messages with it).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -235,6 +238,19 @@ class BagPlayer:
         summary.wall_s = time.monotonic() - started
         summary.published = dict(zip(names, counts, strict=True))
         return summary
+
+    def wait_for_acked(self, timeout_s: float) -> list[str]:
+        """Wait up to `timeout_s` s in all until every reliable publisher's messages are acknowledged by
+        their matched readers (rmw's `wait_for_all_acked`, rosbag2's `--wait-for-all-acked`); returns the
+        topics still unacknowledged. Destroying a reliable writer right after its last publish can drop
+        messages not yet delivered to a reader that is a few ms behind: the end of a bag would be lost."""
+        deadline = time.monotonic() + max(float(timeout_s), 0.0)
+        pending = []
+        for pub in [*self._pubs, *([self._clock_pub] if self._clock_pub is not None else [])]:
+            left = max(deadline - time.monotonic(), 0.0)
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                pending.append(pub.topic_name)
+        return pending
 
     def destroy(self) -> None:
         self.node.destroy_node()
