@@ -100,6 +100,11 @@ def test_realtime_run_with_a_stopped_reader_keeps_publishing(scenario, tmp_path:
         )
     )
     assert run.reader_stopped and run.result.ok
+    # The run's length is the plant's time at 1 kHz, not the wait for the recorder afterwards (catch-up and
+    # grace: the wall time holds those).
+    res = run.result
+    assert res.sim_time_s == pytest.approx(duration, abs=0.15), (res.sim_time_s, res.wall_time_s, res.catch_up_s)
+    assert res.wall_time_s >= res.sim_time_s + res.catch_up_s
     if run.samples_published <= topics.RELIABLE_DEPTH:
         # A starved machine (two busy loops beside the suite: ~110 samples/s) does not fill the histories in
         # 50 s: the realtime case is not exercised then (the lockstep test above covers the full history at

@@ -314,6 +314,7 @@ def _run_graph(
         "ok": res.ok,
         "sim_time_s": round(res.sim_time_s, 6),
         "wall_time_s": round(res.wall_time_s, 3),
+        "recorder_catch_up_s": round(res.catch_up_s, 3),
         "cycles_per_s": round(res.cycles_per_s, 1),
         "messages": res.messages,
         "dead_node": res.dead_node,
