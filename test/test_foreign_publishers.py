@@ -130,7 +130,7 @@ def test_lockstep_run_under_a_flood_equals_the_inprocess_run(scenario, tmp_path:
 @pytest.mark.ros
 @pytest.mark.xfail(
     strict=False,
-    reason="issue 10 open: the realtime 4-process graph does not keep 1 kHz on 2 cores (docs/performance.md; its "
+    reason="not on this machine: the realtime 4-process graph does not keep 1 kHz on 2 cores (docs/performance.md; its "
     "minimal ring misses most deadlines); flooded, the observer may not finish its start-up before the fault. The "
     "realtime flood on this machine's realtime layout is the composed test below",
 )
