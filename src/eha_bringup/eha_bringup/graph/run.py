@@ -291,7 +291,7 @@ def run_graph(
         t0 = time.monotonic()
         killed: set[str] = set()
         death_wall: float | None = None
-        loop_end: list[float] = []  # wall time the run itself ended (before the recorder's catch-up)
+        loop_end: float | None = None  # wall time the run itself ended (before the recorder's catch-up)
         with _StopFlag() as stop:
             launcher.start()
             try:
@@ -352,7 +352,7 @@ def run_graph(
                     if progress is not None and now - last_report > 1.0:
                         last_report = now
                         progress(sim_ns / 1e9 if mode == "lockstep" else now - (first_sample_wall[0] or now))
-                loop_end.append(time.monotonic())
+                loop_end = time.monotonic()
                 if recorder is not None:
                     result.catch_up_s = _catch_up(
                         executor,
@@ -370,7 +370,8 @@ def run_graph(
                 result.wall_time_s = (end - first_sample_wall[0]) if first_sample_wall[0] else 0.0
                 # Realtime: the run's own length (the plant's 1 kHz from the start request to the stop), not the
                 # wait for a recorder that fell behind (`catch_up_s`; up to a minute for 4 processes here).
-                run_wall = ((loop_end or [end])[0] - first_sample_wall[0]) if first_sample_wall[0] else 0.0
+                run_end = end if loop_end is None else loop_end
+                run_wall = (run_end - first_sample_wall[0]) if first_sample_wall[0] else 0.0
                 result.sim_time_s = max(last_cmd_ns[0], 0) / 1e9 if mode == "lockstep" else run_wall
                 result.exit_codes = launcher.stop()
                 # Messages still queued after the nodes stopped belong to the run too.
