@@ -38,7 +38,7 @@ controller:
       kd: 0.2                       # V s/m
     reference:
       source: internal              #          internal (generated) | topic (/eha/controller/reference)
-      time_origin: stamp            #          stamp: t = feedback stamp (lockstep sim time) | first_sample
+      time_origin: auto             #          auto: stamp in lockstep (sim time), first_sample in realtime (t = 0 at the first feedback)
       type: sine                    #          sine | saw | multistep | hold
       hold:
         position: 0.25              # m

@@ -2,7 +2,7 @@
 ftc_switch:
   ros__parameters:
     enabled: true                 # false = always the sensor (the seed's "without FTC" comparison runs)
-    sync: lockstep                # lockstep: wait for sensor, estimate and fault message of one stamp | realtime
+    clock_mode: lockstep          # lockstep (sim-time stamps; wait for sensor, estimate and fault message of one stamp) | realtime (as on every node; formerly `sync`)
     return_policy: latch          # latch: stay on the estimate once the flag was set (seed, safest) | return
     return_after_samples: 500     # samples  return policy: 0.5 s of clean samples at 1 kHz before the sensor is trusted again
     return_max_deviation: 0.03    # m        clean = flag 0 and |sensor - estimate| <= this (kappa of Section 5.1.3)

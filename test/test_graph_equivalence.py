@@ -133,7 +133,9 @@ def test_parallel_runs_on_their_own_domains_equal_the_inprocess_runs(
     domain (the environment's and the next), each bag bit-identical to its in-process run: a run's numbers
     do not depend on the other graph running beside it."""
     bags = tmp_path / "bags"
-    code = eha_main(["run", str(scenario.path), "--composed", "--jobs", "2", "--bags", str(bags), "--no-report"])
+    code = eha_main(
+        ["run", str(scenario.path), "--composed", "--jobs", "2", "--bags", str(bags), "--no-report", "--json"]
+    )
     out = capsys.readouterr()
     assert code == 0, out.err
     assert f"2 runs, 2 at a time on ROS domains {private_domain}..{int(private_domain) + 1}" in out.err

@@ -11,7 +11,8 @@ Publishes   topics.COMMAND (JointState ['pump_motor'], effort[0] = u_k [V], head
 Lockstep (docs/architecture.md): one command per feedback stamp. A stamp already answered re-publishes the
 cached command and does not step the controller again; an older stamp (out of order) is ignored and
 counted. In realtime mode every new feedback sample is answered the same way. The reference time is the
-feedback stamp (sim time in lockstep), or the stamp minus the first one (reference.time_origin).
+feedback stamp (sim time in lockstep), or the stamp minus the first one (reference.time_origin; `auto`, the
+default, is `stamp` in lockstep and `first_sample` in realtime, where the stamps are wall-clock time).
 A non-finite (or missing) feedback position is answered with the held command, never reaches the control
 law, and is counted (PositionController); so the plant still gets its command for that stamp.
 
@@ -66,6 +67,19 @@ def joint_value(values: Any, names: Any, name: str) -> float:
     else:
         return math.nan
     return float(values[i]) if i < len(values) else math.nan
+
+
+def reference_starts_at_first_sample(values: Mapping[str, Any]) -> bool:
+    """Whether the reference time is the feedback stamp minus the first one (`reference.time_origin`).
+
+    auto: in lockstep the stamps are sim time, which starts at 0 with the plant, so t = stamp (a controller
+    restarted in mid-run stays on the run's time line); in realtime they are wall-clock time, so t = 0 at the
+    first feedback sample (the run's first sample), not at a random phase of the trajectory.
+    """
+    origin = str(values["reference.time_origin"])
+    if origin == "auto":
+        return values["clock_mode"] == "realtime"
+    return origin == "first_sample"
 
 
 class ControllerNode(Node):
@@ -138,7 +152,7 @@ class ControllerNode(Node):
     # ---- parameters ---------------------------------------------------------------------------------
     def _apply_node_values(self, values: Mapping[str, Any]) -> None:
         self._source = str(values["reference.source"])
-        self._origin_first = values["reference.time_origin"] == "first_sample"
+        self._origin_first = reference_starts_at_first_sample(values)
         self._publish_signals = bool(values["publish_signals"])
 
     def _on_params(self, values: Mapping[str, Any]) -> None:

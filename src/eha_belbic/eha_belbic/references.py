@@ -354,8 +354,9 @@ _NODE_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "time_origin",
         "string",
-        "reference time: stamp (t = feedback stamp, sim time in lockstep) | first_sample (t = stamp - first stamp)",
-        choices=("stamp", "first_sample"),
+        "reference time: auto (stamp in lockstep, first_sample in realtime) | stamp (t = feedback stamp, sim time"
+        " in lockstep) | first_sample (t = stamp - first stamp: t = 0 at the first feedback sample)",
+        choices=("auto", "stamp", "first_sample"),
     ),
 )
 REFERENCE_SPECS: tuple[ParamSpec, ...] = _SHAPE_SPECS + _NODE_SPECS

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import pytest
@@ -235,6 +236,38 @@ def test_ros_lockstep_loop_equals_the_in_process_loop(ctx: Any) -> None:
     assert np.array_equal(x_ros, run.position)
     assert np.array_equal(u_ros, run.command)
     assert np.ptp(run.command) > 0.1  # the loop did something
+
+
+def test_realtime_reference_starts_at_the_first_feedback_sample_by_default(ctx: Any) -> None:
+    # Realtime feedback carries wall-clock stamps (~1.8e9 s): with the default reference.time_origin (auto) the
+    # reference time is 0 at the first feedback sample, r(0) = offset + amplitude sin(phase), not r(1.8e9 s).
+    phase = 0.5
+    rig = Rig(ctx, [Parameter("clock_mode", value="realtime"), Parameter("reference.sine.phase", value=phase)])
+    try:
+        assert config.load()["reference.time_origin"] == "auto"
+        k0 = time.time_ns() // MS  # now, on the 1 ms grid
+        rig.send(k0, 0.25)
+        rig.send(k0 + 250, 0.25)  # 250 ms later: r(0.25 s)
+        assert testing.spin_until(rig.exe, lambda: len(rig.signals) >= 2, 5.0)
+        refs = [s.position[s.name.index("reference")] for s in rig.signals]
+        # config/controller.yaml sine: offset 0.25 m, amplitude 0.08 m, 0.1 Hz
+        assert refs[0] == pytest.approx(0.25 + 0.08 * math.sin(phase), abs=1e-12)
+        assert refs[1] == pytest.approx(0.25 + 0.08 * math.sin(2 * math.pi * 0.1 * 0.25 + phase), abs=1e-12)
+    finally:
+        rig.close()
+
+
+def test_lockstep_reference_time_is_the_stamp_by_default(ctx: Any) -> None:
+    # Lockstep stamps are sim time (0 at the plant's first sample): a controller that joins at 5 s stays on
+    # the run's time line, r(5 s), as the in-process runner computes it.
+    rig = Rig(ctx)
+    try:
+        rig.send(5000, 0.25)
+        assert testing.spin_until(rig.exe, lambda: len(rig.signals) >= 1, 5.0)
+        ref = rig.signals[0].position[rig.signals[0].name.index("reference")]
+        assert ref == pytest.approx(0.25 + 0.08 * math.sin(2 * math.pi * 0.1 * 5.0), abs=1e-12)
+    finally:
+        rig.close()
 
 
 def test_reference_time_origin_and_runtime_reference_change(ctx: Any) -> None:

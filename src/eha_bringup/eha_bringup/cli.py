@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from eha_bringup.commands import COMMAND_MODULES
+from eha_bringup.duration_cap import apply_cap, max_duration
 from eha_bringup.errors import CommandError
 from eha_common.errors import EhaError
 
@@ -32,6 +33,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        for note in apply_cap(args, max_duration()):  # EHA_MAX_DURATION_S (eha_bringup.duration_cap)
+            print(f"eha {args.command}: shortened: {note}", file=sys.stderr)
         return int(args.func(args) or 0)
     except CommandError as exc:
         print(f"eha {args.command}: error: {exc}", file=sys.stderr)

@@ -94,7 +94,7 @@ def test_bad_params_file_exits_2_naming_the_problem(node: str, tmp_path: Path) -
 RUNTIME: dict[str, tuple[Callable[..., Any], list[tuple[str, Any, str]]]] = {
     "plant_sim": (PlantSimNode, [("sensors.position_std", -1.0, "out of range"), ("seed", 3, "read-only")]),
     "observer": (ObserverNode, [("detector.kappa", -1.0, "out of range"), ("sample_period", 0.002, "read-only")]),
-    "ftc_switch": (FtcSwitchNode, [("max_hold_samples", -3, "out of range"), ("sync", "realtime", "read-only")]),
+    "ftc_switch": (FtcSwitchNode, [("max_hold_samples", -3, "out of range"), ("clock_mode", "realtime", "read-only")]),
     "controller": (ControllerNode, [("belbic.alpha", 5.0, "out of range"), ("controller_type", "pid", "read-only")]),
 }
 

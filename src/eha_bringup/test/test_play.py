@@ -1,6 +1,8 @@
-"""`eha play` as a process on a private domain: the recorded bytes reach subscribers unchanged, with the
-offered QoS (sensors best effort), never faster than the requested rate, with /clock generated from the
-header stamps on request, in a loop until SIGINT; bad input is named; the input bag is untouched."""
+"""`eha play` as a process on a private domain: the recorded bytes reach subscribers unchanged (but for the
+player's writer tag appended to an untagged recording's header.frame_id), from the nodes the readers expect
+by default (plant_sim, controller), with the offered QoS (sensors best effort), never faster than the
+requested rate, with /clock generated from the header stamps on request, in a loop until SIGINT; bad input
+is named; the input bag is untouched."""
 
 from __future__ import annotations
 
@@ -25,11 +27,25 @@ from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.graph.testing import Proc, eha, ros_env
 from eha_bringup.recording.playback import build_schedule
 from eha_bringup.recording.player import BagPlayer
-from eha_common import testing, topics
+from eha_common import testing, topics, wire
+from eha_common.input_guard import split_tag
 
 pytestmark = pytest.mark.ros
 PLAYED = (topics.POSITION, *topics.PRESSURES, topics.COMMAND)
 TYPES = {topics.POSITION: JointState, topics.COMMAND: JointState, **dict.fromkeys(topics.PRESSURES, FluidPressure)}
+# The player's node of each played topic (eha_common.sources.DEFAULT_NODES: the source a reader expects).
+PLAYER_NODES = {
+    topics.COMMAND: "controller",
+    topics.POSITION: "plant_sim",
+    **dict.fromkeys(topics.PRESSURES, "plant_sim"),
+}
+
+
+def untag(data: bytes, topic: str) -> tuple[bytes, str | None]:
+    """(the payload without the writer tag in header.frame_id, re-encoded; the tag)."""
+    msg = wire.decode(data, TYPES[topic])
+    msg.header.frame_id, tag = split_tag(msg.header.frame_id)
+    return wire.encode(msg), tag
 
 
 def digest(bag: Path) -> dict[str, str]:
@@ -104,9 +120,7 @@ def test_plays_recorded_bytes_with_the_offered_qos_at_no_more_than_the_rate(bag:
 
             def publishers_seen() -> bool:
                 for t in PLAYED:
-                    infos[t] = [
-                        i for i in lis.node.get_publishers_info_by_topic(t) if i.node_name.startswith("_eha_play")
-                    ]
+                    infos[t] = [i for i in lis.node.get_publishers_info_by_topic(t) if i.node_name == PLAYER_NODES[t]]
                 return all(infos.values())
 
             assert testing.spin_until(lis.exe, publishers_seen, 20.0), proc.text()
@@ -117,9 +131,14 @@ def test_plays_recorded_bytes_with_the_offered_qos_at_no_more_than_the_rate(bag:
     for t in (*topics.PRESSURES, topics.POSITION):
         assert infos[t][0].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT, t
     assert infos[topics.COMMAND][0].qos_profile.reliability == ReliabilityPolicy.RELIABLE
-    assert lis.got[topics.COMMAND] == want[topics.COMMAND]  # reliable: every message, in order, byte for byte
+    # The synthetic bag is untagged: each message carries the player's writer tag (the GID of its publisher on
+    # the graph), and without it is the recorded message byte for byte.
+    got = {t: [untag(b, t) for b in lis.got[t]] for t in PLAYED}
+    for t in PLAYED:
+        assert {tag for _, tag in got[t]} == {bytes(infos[t][0].endpoint_gid).hex()}, t
+    assert [b for b, _ in got[topics.COMMAND]] == want[topics.COMMAND]  # reliable: every message, in order
     for t in (*topics.PRESSURES, topics.POSITION):  # best effort: what arrived is exactly what was recorded
-        assert set(lis.got[t]) <= set(want[t]), t
+        assert {b for b, _ in got[t]} <= set(want[t]), t
         assert len(lis.got[t]) >= 0.5 * len(want[t]), t  # a loaded machine may drop some (best effort)
     first = cdr.decode_joint_state(lis.got[topics.COMMAND][0])
     assert first.stamp_ns == 0 and first.name == ("pump_motor",)  # header stamps as recorded (sim time)

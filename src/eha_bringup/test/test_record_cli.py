@@ -63,7 +63,7 @@ def test_signal_leaves_a_complete_bag_with_every_received_message(tmp_path: Path
         rec.wait_line(rf"recording {TOPIC} ", 60.0, "err")  # discovered (generous: only a failure waits this long)
         rec.wait_line(rf"recording {LATCHED} ", 30.0, "err")
         wait_for_messages(bag / "sig.mcap", tmp_path, 250)
-        assert rec.stop(sig) == 0, rec.text()
+        assert rec.stop(sig) == 130, rec.text()  # interrupted, like `eha run` (the bag is complete all the same)
     finally:
         rec.kill()
         pub.stop(signal.SIGINT)

@@ -92,7 +92,7 @@ def test_eha_run_no_ros_reports_the_isolation(tmp_path: Path, capsys: pytest.Cap
         "      f: {kind: step, sensor: p_head, start: 3.0, value: 5.0e+5}\n"
         "controller:\n  ros__parameters:\n    reference: {type: sine}\n"
     )
-    rc = eha_main(["run", str(scen), "--no-ros", "--no-report"])
+    rc = eha_main(["run", str(scen), "--no-ros", "--no-report", "--json"])
     out = capsys.readouterr().out
     assert rc == 0
     row = json.loads(out.strip().splitlines()[-1])[0]

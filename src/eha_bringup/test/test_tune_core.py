@@ -193,7 +193,12 @@ def test_replay_equals_the_supervised_observer_fed_like_the_node(short_run, poli
         sup = SupervisedObserver(Ekbuio(cfg, plant), FaultDetector())
         volts = 0.0
         for k in range(a, b):
-            out = sup.process(rec.y[k], rec.valid[k], volts, initialise=k == a)
+            # The node restarts a stream in mid-run from the reading (observer_node `mid_run`): only a stream
+            # that starts at stamp 0 (the plant's start) uses the known start position.
+            start = k == a
+            out = sup.process(
+                rec.y[k], rec.valid[k], volts, initialise=start, from_sensor=start and rec.stamp_ns[k] != 0
+            )
             if out.estimate is not None:
                 expected[k] = out.estimate.sensor_fault
             failures += out.failure is not None
@@ -244,9 +249,9 @@ def test_kappa_and_persistence_sweeps_reuse_one_replay_per_noise_setting(short_r
     calls: list[float] = []
     real = tuning.replay
 
-    def counting(r, c, p, progress=None, policy="clamp"):  # type: ignore[no-untyped-def]
+    def counting(r, c, p, progress=None, policy="clamp", initial="auto"):  # type: ignore[no-untyped-def]
         calls.append(c.process_noise[0])
-        return real(r, c, p, progress, policy)
+        return real(r, c, p, progress, policy, initial)
 
     monkeypatch.setattr(tuning, "replay", counting)
     det = DetectorConfig()

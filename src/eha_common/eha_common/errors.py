@@ -23,6 +23,14 @@ class ConfigFileError(EhaError):
     """A parameter file cannot be read or does not have the `node: ros__parameters:` layout."""
 
 
+class UnknownNodeError(ParameterError, ConfigFileError):
+    """Parameters (a `-p NODE.PARAM=VALUE` item, a params-file section) name a node that does not exist."""
+
+
+class RosArgumentError(ParameterError, ConfigFileError):
+    """A node's ROS arguments cannot be read as written (e.g. `-p NAME=VALUE` where rcl needs `:=`)."""
+
+
 class InvalidCommandError(EhaError, ValueError):
     """A motor command given to the plant core is not a finite voltage (filter it with CommandGuard)."""
 

@@ -27,7 +27,15 @@ Every subscription made through the guard runs, per message, before the node's c
    per burst (a burst ends at the next callback that returns normally), and the node carries on.
 
 The guard's status (`input guard: <node>`, `status()`) is the second status of each of the node's /diagnostics
-arrays; it is also published at once when a graph poll sees a new foreign publisher. Each pinned topic is
+arrays; it is also published at once when a graph poll sees a new foreign publisher.
+
+**Systematic drops** (eha_common.drop_watch). The guard counts the samples it delivers per topic; every
+`drop_watch.TICK_S` (on the graph poll's timer, never per sample) it judges the last ~0.5 s of counters: a
+topic whose samples were all (>= 90 %) dropped for one reason (`off_grid`, `foreign`, `ahead`, ...) makes the
+status WARN with one sentence naming the topic, the reason, the likely cause and the fix (e.g. off_grid in
+lockstep: "... is the graph in realtime? set clock_mode:=realtime on this node"), published at once and
+logged (one line, repeated every SYSTEMATIC_LOG_S while it lasts); it clears when the topic's samples are
+delivered again. Each pinned topic is
 polled every `GRAPH_POLL_S`, one topic per timer event (a graph query costs ~50-100 us, all of a node's
 topics at once up to ~0.5 ms: in a paced loop that is taken from one period's room, docs/performance.md).
 """
@@ -48,8 +56,18 @@ from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 
 from eha_common import messages, topics, wire
+from eha_common.drop_watch import (
+    FOREIGN,
+    MALFORMED,
+    NOT_ON_GRAPH,
+    TICK_S,
+    UNTAGGED,
+    DropContext,
+    DropWatch,
+    explain,
+)
 from eha_common.errors import WireError
-from eha_common.sources import TOLERANCE_KEY, expected_sources, qualified
+from eha_common.sources import RING_SOURCES, TOLERANCE_KEY, expected_sources, qualified, source_key
 from eha_common.stamp_gate import NS_PER_S, StampGate, StampRules, Verdict
 
 TAG_SEP = "#"
@@ -58,6 +76,7 @@ GRAPH_POLL_S = 0.2  # s (wall) between two graph polls of a pinned topic for new
 _REQUERY_S = 0.05  # s (wall): at most one graph query per topic this often for an unknown tag
 _MAX_FOREIGN_TAGS = 4096  # cached foreign tags (cleared when full)
 _UNKNOWN = "_NODE_NAME_UNKNOWN_"  # rmw's name for a writer whose node info has not arrived yet
+SYSTEMATIC_LOG_S = 10.0  # s (wall) between two log lines of a systematic drop that goes on
 Validator = Callable[[Any], str | None]
 
 
@@ -133,18 +152,23 @@ class _Pin:
     expected_tags: set[str] = field(default_factory=set)  # GIDs of the expected node's writers (graph)
     foreign_tags: dict[str, str] = field(default_factory=dict)  # tag -> node name ("?" not in the graph)
     foreign_nodes: set[str] = field(default_factory=set)  # non-expected publishers seen in the graph
+    unnamed_tags: set[str] = field(default_factory=set)  # GIDs of writers whose node discovery has not named yet
     only_expected: bool = False  # every publisher on the topic is the expected node
     queried: float = -1.0
     publishers: int = -1  # publishers on the topic at the last graph query (-1: none yet)
     subscriptions: list[Any] = field(default_factory=list)  # this node's subscriptions of the topic (`watch`)
+    last_foreign: str = ""  # the writer of the last foreign sample dropped (a node name, "(untagged)" or "?")
 
 
 @dataclass
 class GuardCounters:
     foreign: dict[str, int] = field(default_factory=dict)  # topic -> samples dropped (foreign publisher)
     malformed: dict[str, int] = field(default_factory=dict)  # topic -> samples dropped by the validator
+    # topic -> samples dropped while their writer was not identified yet (discovery in progress: they wait)
+    unidentified: dict[str, int] = field(default_factory=dict)
     callback_errors: int = 0
     source_changes: int = 0  # pinned writer replaced (the expected node restarted)
+    delivered: dict[str, int] = field(default_factory=dict)  # topic -> samples handed to the node (or admitted)
 
 
 class InputGuard:
@@ -171,10 +195,18 @@ class InputGuard:
         self._diag = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         self._poll_order = list(self._pins.values())
         self._poll_next = 0
+        # Systematic drops (eha_common.drop_watch): judged every TICK_S on the graph poll's timer (no timer of
+        # its own when the node pins a topic), from the counters only.
+        self.drop_watch = DropWatch()
+        self._judge_due = 0.0
+        self._logged: dict[str, tuple[str, float]] = {}  # topic -> (reason, wall time) of its last log line
+        self._malformed_why: dict[str, str] = {}  # topic -> first malformed reason
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self._poll_order:
-            steady = Clock(clock_type=ClockType.STEADY_TIME)
             period = GRAPH_POLL_S / len(self._poll_order)
             node.create_timer(period, self.protect("graph poll", self._poll_graph), clock=steady)
+        else:
+            node.create_timer(TICK_S, self.protect("drop watch", self._judge), clock=steady)
 
     # ---- set-up --------------------------------------------------------------------------------
     def create_publisher(self, msg_type: Any, topic: str, qos: QoSProfile | int) -> TaggedPublisher:
@@ -233,6 +265,8 @@ class InputGuard:
         pin = self._pins.get(topic)
         gate = self.gate
         lockstep = self._lockstep
+        delivered = self.counters.delivered
+        delivered.setdefault(topic, 0)
 
         def on_message(msg: Any) -> None:
             deliver(msg, pin)
@@ -251,6 +285,7 @@ class InputGuard:
                     if why is not None:
                         self._malformed(topic, why)
                         return
+                delivered[topic] += 1
                 callback(msg)
                 if self._burst:
                     self._end_burst()
@@ -270,6 +305,7 @@ class InputGuard:
         gate = self.gate
         lockstep = self._lockstep
         decode = wire.decode
+        delivered = self.counters.delivered
         inner = self.wrap(topic, callback, validate, stamped=True)  # registers the trusted path for tests
         del inner
 
@@ -302,6 +338,7 @@ class InputGuard:
                     if why is not None:
                         self._malformed(topic, why)
                         return
+                delivered[topic] += 1
                 callback(msg)
                 if self._burst:
                     self._end_burst()
@@ -339,12 +376,17 @@ class InputGuard:
         pin = self._pins.get(topic)
         if pin is None:
             return None
+        delivered = self.counters.delivered
+        delivered.setdefault(topic, 0)
 
         def admit(data: bytes) -> bool:
             # CDR: 4 bytes encapsulation, int32 sec, uint32 nanosec, uint32 length (with the NUL), frame_id
             n = int.from_bytes(data[12:16], "little" if data[1:2] == b"\x01" else "big") if len(data) >= 16 else 0
             frame = data[16 : 16 + max(n - 1, 0)].decode("utf-8", "replace")
-            return self._admit_tag(pin, split_tag(frame)[1])
+            if self._admit_tag(pin, split_tag(frame)[1]):
+                delivered[topic] += 1
+                return True
+            return False
 
         return admit
 
@@ -384,7 +426,25 @@ class InputGuard:
                 )
             pin.pinned, pin.tagging = tag, True
             return True
+        if tag not in pin.foreign_tags and self._unidentified(pin, tag):
+            return self._wait(pin)
         return self._foreign(pin, tag)
+
+    @staticmethod
+    def _unidentified(pin: _Pin, tag: str) -> bool:
+        """The writer of `tag` may still be identified: discovery has matched it but not named it yet (its GID
+        is on the graph without a node name, or a subscription of the topic has matched more writers than the
+        graph lists). A tag that stays unknown with the graph complete is foreign (e.g. a replayed old tag)."""
+        if tag in pin.unnamed_tags:
+            return True
+        return pin.publishers >= 0 and any(sub.get_publisher_count() > pin.publishers for sub in pin.subscriptions)
+
+    def _wait(self, pin: _Pin) -> bool:
+        """A sample of a writer discovery has not identified yet: dropped (a lockstep writer re-publishes), counted
+        apart from the foreign ones (docs/security.md: such samples wait)."""
+        c = self.counters.unidentified
+        c[pin.topic] = c.get(pin.topic, 0) + 1
+        return False
 
     @staticmethod
     def _matched_expected_only(pin: _Pin) -> bool:
@@ -403,6 +463,7 @@ class InputGuard:
         # A writer whose node is not discovered yet (the graph names it _NODE_NAME_UNKNOWN_) is neither
         # expected nor foreign: its samples wait (dropped, not cached) until its name is known.
         known = [i for i in infos if i.node_name != _UNKNOWN]
+        pin.unnamed_tags = {gid_hex(i.endpoint_gid) for i in infos if i.node_name == _UNKNOWN}
         expected = {gid_hex(i.endpoint_gid) for i in known if _fqn(i) == pin.expected}
         others = {gid_hex(i.endpoint_gid): _fqn(i) for i in known if _fqn(i) != pin.expected}
         pin.expected_tags = expected
@@ -431,10 +492,13 @@ class InputGuard:
         self._query(pin, force=True)
         if len(pin.foreign_nodes) != before:  # foreign_nodes only grows
             self.publish_status()
+        if time.monotonic() >= self._judge_due:
+            self._judge()
 
     def _foreign(self, pin: _Pin, tag: str | None) -> bool:
         c = self.counters.foreign
         c[pin.topic] = c.get(pin.topic, 0) + 1
+        pin.last_foreign = UNTAGGED if tag is None else pin.foreign_tags.get(tag, NOT_ON_GRAPH)
         if tag is not None and tag not in pin.foreign_tags and tag not in pin.expected_tags:
             # A writer not on the graph (a replayed recording's old tag), or not discovered yet: not cached,
             # the next unknown tag queries the graph again (at most every _REQUERY_S).
@@ -457,9 +521,15 @@ class InputGuard:
         c = self.counters.malformed
         n = c[topic] = c.get(topic, 0) + 1
         if n == 1:
+            self._malformed_why[topic] = why
             self.node.get_logger().warning(f"{topic}: malformed message dropped ({why}); further ones are counted")
 
     def _exception(self, where: str) -> None:
+        if not self.node.context.ok():
+            # SIGINT / SIGTERM shut the context down under a running callback: its RCLError ("context is
+            # invalid") is the process stopping, not a fault of the node; the spin loop ends on its own.
+            self.node.get_logger().debug(f"callback ({where}) interrupted by the shutdown")
+            return
         self.counters.callback_errors += 1
         self._burst += 1
         if self._burst == 1:
@@ -474,16 +544,71 @@ class InputGuard:
         )
         self._burst = 0
 
+    # ---- systematic drops (eha_common.drop_watch) ----------------------------------------------
+    def drop_counts(self) -> dict[str, dict[str, int]]:
+        """topic -> reason -> samples dropped so far (foreign, malformed and the stamp rules)."""
+        c = self.counters
+        out: dict[str, dict[str, int]] = {}
+        for topic, n in c.foreign.items():
+            out.setdefault(topic, {})[FOREIGN] = n
+        for topic, n in c.malformed.items():
+            out.setdefault(topic, {})[MALFORMED] = n
+        for topic, per in self.gate.drops.items():
+            into = out.setdefault(topic, {})
+            for verdict, n in per.items():
+                into[verdict.value] = n
+        return out
+
+    def _context(self, topic: str) -> DropContext:
+        pin = self._pins.get(topic)
+        role = RING_SOURCES.get(topic)
+        return DropContext(
+            lockstep=self._lockstep,
+            dt_s=self.rules.dt_ns / NS_PER_S,
+            tolerance_s=self.rules.tolerance_ns / NS_PER_S,
+            node=self.node.get_name(),
+            expected=pin.expected if pin is not None else "",
+            source_key=source_key(role) if pin is not None and role is not None else "",
+            foreign=pin.last_foreign if pin is not None else "",
+            malformed_why=self._malformed_why.get(topic, ""),
+        )
+
+    def systematic(self) -> dict[str, str]:
+        """topic -> the explanation of its systematic drop (eha_common.drop_watch.explain), for the topics
+        whose input is now all dropped for one reason."""
+        return {t: explain(s, self._context(t)) for t, s in sorted(self.drop_watch.active.items())}
+
+    def _judge(self) -> None:
+        """Judge the counters of the last window; log and publish the status at once on a change."""
+        now = time.monotonic()
+        self._judge_due = now + TICK_S
+        new, cleared = self.drop_watch.update(now, self.drop_counts(), self.counters.delivered)
+        log = self.node.get_logger()
+        for s in new:
+            log.warning(f"all input dropped on {explain(s, self._context(s.topic))}")
+            self._logged[s.topic] = (s.reason, now)
+        for topic, s in self.drop_watch.active.items():  # a systematic drop that goes on: one line per 10 s
+            if now - self._logged.get(topic, ("", now))[1] >= SYSTEMATIC_LOG_S:
+                log.warning(f"still all input dropped on {explain(s, self._context(topic))}")
+                self._logged[topic] = (s.reason, now)
+        for topic in cleared:
+            reason = self._logged.pop(topic, ("?", now))[0]
+            log.info(f"{topic}: samples accepted again (no longer all dropped as {reason})")
+        if new or cleared:
+            self.publish_status()
+
     # ---- diagnostics ---------------------------------------------------------------------------
     def values(self) -> dict[str, str]:
         c = self.counters
         return {
+            "systematic_drops": ",".join(f"{t}:{s.reason}" for t, s in sorted(self.drop_watch.active.items())),
             "foreign_messages": ",".join(f"{t}={n}" for t, n in sorted(c.foreign.items())),
             "foreign_publishers": ",".join(
                 f"{t}={'|'.join(sorted(p.foreign_nodes))}" for t, p in sorted(self._pins.items()) if p.foreign_nodes
             ),
             "stamps_dropped": self.gate.summary(),
             "malformed_messages": ",".join(f"{t}={n}" for t, n in sorted(c.malformed.items())),
+            "unidentified_messages": ",".join(f"{t}={n}" for t, n in sorted(c.unidentified.items())),
             "callback_errors": str(c.callback_errors),
             "source_changes": str(c.source_changes),
             "expected_sources": ",".join(f"{t}={p.expected}" for t, p in sorted(self._pins.items())),
@@ -492,6 +617,11 @@ class InputGuard:
     def level(self) -> tuple[bytes, str]:
         c = self.counters
         foreign = {t: sorted(p.foreign_nodes) for t, p in self._pins.items() if p.foreign_nodes}
+        systematic = self.systematic()
+        if systematic:  # the node is starved of an input: the likely cause and the fix come first
+            level = DiagnosticStatus.ERROR if c.callback_errors else DiagnosticStatus.WARN
+            errors = f"; {c.callback_errors} callback exception(s) caught (see the log)" if c.callback_errors else ""
+            return level, "all input dropped on " + "; and on ".join(systematic.values()) + errors
         if c.callback_errors:
             return DiagnosticStatus.ERROR, f"{c.callback_errors} callback exception(s) caught (see the log)"
         if foreign or c.foreign:

@@ -2,20 +2,24 @@
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import rclpy
-import yaml
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from eha_common.errors import ConfigFileError, ParameterError
-from eha_common.schema import _Loader
+from eha_common.param_names import check_ros_args, read_params_document
 
 EXIT_BAD_PARAMETER = 2
 SPIN_SLICE_S = 0.1  # s: the longest a node's spin goes without looking at rclpy.ok() (shutdown)
@@ -50,20 +54,8 @@ def check_params_files(args: Sequence[str]) -> None:
     for i, arg in enumerate(argv[:-1]):
         if arg != "--params-file":
             continue
-        path = Path(argv[i + 1])
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ConfigFileError(f"cannot read parameter file {path}: {exc.strerror}") from exc
-        try:
-            doc = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
-        except yaml.YAMLError as exc:
-            raise ConfigFileError(f"parameter file {path} is not valid YAML: {exc}") from exc
-        if not isinstance(doc, dict):
-            raise ConfigFileError(f"parameter file {path} must map node names to 'ros__parameters'")
-        for key, section in doc.items():
-            if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-                raise ConfigFileError(f"parameter file {path}: section '{key}' must hold a 'ros__parameters' mapping")
+        read_params_document(argv[i + 1])
+    check_ros_args(argv)  # section keys naming no node, `-p` node prefixes and spelling (eha_common.param_names)
 
 
 def spin_node(
@@ -71,7 +63,12 @@ def spin_node(
     args: Sequence[str] | None = None,
     run: Callable[[EventsExecutor, Node], None] | None = None,
 ) -> int:
-    """Run one node until shutdown; returns the process exit code.
+    """Run one node until shutdown; returns the process exit code, or, called with `args` None (the node's
+    console script: the process's own command line), ends the process with it (`exit_now`).
+
+    SIGINT / SIGTERM (Ctrl-C) stop the node between two spin slices (<= SPIN_SLICE_S), then it is destroyed and
+    rclpy shut down: no callback ever runs on a shut-down context. A second signal while the first is pending
+    (a node still starting up) raises KeyboardInterrupt at once.
 
     `run(executor, node)`, if given, drives the node first (a paced loop, eha_common.paced_loop); when it
     returns the node is spun as usual until shutdown.
@@ -79,9 +76,13 @@ def spin_node(
     The EventsExecutor is spun with a timeout: without one it ignores SIGTERM in this rclpy build.
     """
     argv = list(args) if args is not None else sys.argv
+    stop = _StopRequest()
     try:
         check_params_files(argv)
-        rclpy.init(args=argv)
+        # No rclpy signal handlers: theirs shut the context down from the signal, while a callback may be running,
+        # whose next publish or log then fails ("RCLError: ... context is invalid", a traceback at every Ctrl-C
+        # under load). SIGINT / SIGTERM only ask the spin loop to stop between two slices; it shuts down after.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except ConfigFileError as exc:
         print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
@@ -90,14 +91,19 @@ def spin_node(
         return EXIT_BAD_PARAMETER
     node: Node | None = None
     code = 0
+    stop.install()
     try:
         node = make_node()
         executor = EventsExecutor()
         executor.add_node(node)
-        if run is not None:
+        if run is not None and not stop.requested:
+            # A driving loop (the realtime plant's paced loop) watches rclpy.ok(): a stop now shuts the context
+            # down at once, as rclpy's own handler would (the loop handles that); back to a plain request after.
+            stop.shutdown_at_once = True
             run(executor, node)
+            stop.shutdown_at_once = False
         spinner = Spinner(executor)
-        while rclpy.ok():
+        while rclpy.ok() and not stop.requested:
             try:
                 spinner.spin_for()
             except RuntimeError:
@@ -107,6 +113,13 @@ def spin_node(
                     raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # SIGINT / SIGTERM while the node is still being made or driven (a cold numba cache compiles for seconds
+        # under load): rclpy's handler shut the context down and the next rcl call fails with "RCLError: ...
+        # context is invalid". That is a requested stop, not an error (exit 0, no traceback); a RuntimeError
+        # while the context is still valid is a real error.
+        if rclpy.ok():
+            raise
     except SystemError as exc:
         # Ctrl-C / SIGINT landing inside a compiled (numba) call surfaces as SystemError caused by the
         # KeyboardInterrupt: that is a normal stop too. Anything else is a real error.
@@ -116,7 +129,52 @@ def spin_node(
         print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
         code = EXIT_BAD_PARAMETER
     finally:
+        stop.closing = True  # a second Ctrl-C now must not cut the clean-up short (a traceback, a half-closed node)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.uninstall()
+    if args is None:  # the process's own command line (`ros2 run`, the console script): the node is the program
+        exit_now(code)
     return code
+
+
+def exit_now(code: int) -> None:
+    """End the process with `code` once the node is destroyed and rclpy shut down: the exit handlers run and
+    stdout / stderr are flushed, the interpreter's teardown of numba, llvmlite and numpy is skipped (0.5-1.4 s
+    of a node's exit on this machine, nothing of the node's left to do by then)."""
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed or broken pipe: nothing more can be said on it
+            stream.flush()
+    os._exit(code)
+
+
+class _StopRequest:
+    """SIGINT / SIGTERM as a request the spin loop reads (`requested`); a second signal while the first is
+    pending (a node stuck in start-up) raises KeyboardInterrupt, like Python's default handler; once the node is
+    being closed (`closing`) signals are ignored."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.shutdown_at_once = False
+        self.closing = False
+        self._old: dict[int, Any] = {}
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+
+    def uninstall(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def _handle(self, _signum: int, _frame: FrameType | None) -> None:
+        if self.closing:
+            return
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        if self.shutdown_at_once:
+            rclpy.try_shutdown()

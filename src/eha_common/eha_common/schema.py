@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Collection, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -18,6 +18,7 @@ from typing import Any, Literal
 import yaml
 
 from eha_common.errors import ConfigFileError, MissingParameterError, ParameterError, UnknownParameterError
+from eha_common.param_names import EHA_NODES, check_section_keys, read_params_document, section_matches, section_node
 
 # libyaml's parser where PyYAML was built with it (the PyPI wheels are): the same documents, several times faster
 # to read than the pure-Python one, which took ~20 ms of every in-process run's set-up for the six config files.
@@ -187,36 +188,28 @@ def _flatten(prefix: str, tree: Mapping[str, Any], out: dict[str, Any]) -> None:
             out[name] = value
 
 
-def load_params_file(path: str | os.PathLike[str], node_name: str) -> dict[str, Any]:
+def load_params_file(
+    path: str | os.PathLike[str], node_name: str, nodes: Collection[str] | None = None
+) -> dict[str, Any]:
     """Read the parameters of `node_name` from a ROS 2 params file.
 
-    Sections that apply: `/**`, `<node_name>`, `/<node_name>` and any `/ns/<node_name>`, in file order
-    (later sections override earlier ones), as rcl does. Raises `ConfigFileError` with the path and the
-    reason when the file is missing, is not YAML, or lacks `ros__parameters`.
+    Sections that apply, in file order (later sections override earlier ones): those rcl applies to the
+    node `/<node_name>` (`/**`, `/*`, `<node_name>`, `/<node_name>`, `/**/<node_name>`), and, as this reader
+    knows no namespace, any `/ns/<node_name>`. Every section must address a known node (`nodes`, default
+    the eha nodes and `node_name`) or be a wildcard: a section such as `obsrver:` is an `UnknownNodeError`
+    with a did-you-mean (eha_common.param_names), not a silently skipped block. Raises `ConfigFileError` with
+    the path and the reason when the file is missing, is not YAML, or lacks `ros__parameters`.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigFileError(f"cannot read parameter file {p}: {exc.strerror}") from exc
-    try:
-        doc = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
-    except yaml.YAMLError as exc:
-        raise ConfigFileError(f"parameter file {p} is not valid YAML: {exc}") from exc
-    if not isinstance(doc, Mapping):
-        raise ConfigFileError(f"parameter file {p} must map node names to 'ros__parameters'")
+    doc = read_params_document(p)
+    known = tuple(EHA_NODES if nodes is None else nodes)
+    check_section_keys(doc, p, known if node_name in known else (*known, node_name))
     out: dict[str, Any] = {}
     for raw_key, section in doc.items():
         key = str(raw_key)
-        applies = key in ("/**", node_name, f"/{node_name}") or key.endswith(f"/{node_name}")
-        if not applies:
+        if not (section_matches(key, f"/{node_name}") or section_node(key) == node_name):
             continue
-        if not isinstance(section, Mapping) or "ros__parameters" not in section:
-            raise ConfigFileError(f"parameter file {p}: section '{key}' has no 'ros__parameters' key")
-        params = section["ros__parameters"]
-        if not isinstance(params, Mapping):
-            raise ConfigFileError(f"parameter file {p}: '{key}.ros__parameters' must be a mapping")
-        _flatten("", params, out)
+        _flatten("", section["ros__parameters"], out)
     return out
 
 

@@ -7,16 +7,21 @@ every rule these parameters tune.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
 from enum import StrEnum
 from typing import Any
 
+from eha_common.errors import UnknownParameterError
 from eha_common.schema import ParamSchema, ParamSpec, default_params
 from eha_common.sources import OBSERVER, PLANT, guard_specs
 from eha_ftc_switch.errors import SwitchConfigError
 
 NODE_NAME = "ftc_switch"
+CLOCK_MODE = "clock_mode"
+# Parameters renamed since an earlier release: old name -> new name. A user still passing the old name gets
+# an error naming the new one (one spelling for the clock setting on every node: `clock_mode`, issue 26).
+RENAMED: Mapping[str, str] = {"sync": CLOCK_MODE}
 
 
 class ReturnPolicy(StrEnum):
@@ -26,8 +31,9 @@ class ReturnPolicy(StrEnum):
     RETURN = "return"  # go back to the sensor after a clean, bumpless dwell
 
 
-class SyncMode(StrEnum):
-    """How the node matches its three inputs of one sample (docs/architecture.md, lockstep)."""
+class ClockMode(StrEnum):
+    """The graph's clock (`clock_mode`, as on every eha node), and so how the node matches its three inputs of
+    one sample (docs/architecture.md, lockstep)."""
 
     LOCKSTEP = "lockstep"  # wait for sensor, estimate and fault message of the same stamp
     REALTIME = "realtime"  # wait at most `realtime_wait`, then use the freshest observer output
@@ -40,10 +46,11 @@ SPECS: tuple[ParamSpec, ...] = (
         "FTC on; false = always the sensor (the seed's 'without FTC' comparison runs)",
     ),
     ParamSpec(
-        "sync",
+        CLOCK_MODE,
         "string",
-        "input matching: lockstep (all three inputs of a stamp) or realtime (bounded wait)",
-        choices=tuple(m.value for m in SyncMode),
+        "the graph's clock, as on every eha node: lockstep (sim-time stamps on the sample grid; wait for all "
+        "three inputs of a stamp) or realtime (wall-clock stamps; bounded wait). Formerly 'sync'",
+        choices=tuple(m.value for m in ClockMode),
         read_only=True,
     ),
     ParamSpec(
@@ -155,7 +162,31 @@ SPECS: tuple[ParamSpec, ...] = (
     *guard_specs((PLANT, OBSERVER), sample_period=True),  # sources.*, stamps.tolerance (docs/security.md)
 )
 
-SCHEMA = ParamSchema(NODE_NAME, SPECS)
+
+def check_renamed(names: Iterable[str]) -> None:
+    """UnknownParameterError naming the new name when `names` holds a renamed parameter (RENAMED)."""
+    for name in names:
+        new = RENAMED.get(name)
+        if new is not None:
+            raise UnknownParameterError(
+                f"parameter '{name}' of node '{NODE_NAME}' is now '{new}' (one spelling on every eha node): "
+                f"use '{new}' instead, e.g. -p {new}:=realtime or '{new}: realtime' in a params file"
+            )
+
+
+class _SwitchSchema(ParamSchema):
+    """The switch's schema: a renamed parameter is refused with its new name before the generic checks."""
+
+    def validate_one(self, name: str, value: Any) -> Any:
+        check_renamed((name,))
+        return super().validate_one(name, value)
+
+    def validate(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        check_renamed(values)
+        return super().validate(values)
+
+
+SCHEMA: ParamSchema = _SwitchSchema(NODE_NAME, SPECS)
 
 
 @dataclass(frozen=True)
@@ -226,7 +257,7 @@ class SwitchConfig:
 class MatchConfig:
     """How the node's stamp matcher waits for inputs (seconds of wall time)."""
 
-    sync: SyncMode
+    clock_mode: ClockMode
     realtime_wait: float
     lockstep_timeout: float  # 0 = wait forever
     sensor_grace: float = 0.02  # s a sample with both observer outputs waits for its sensor sample
@@ -234,14 +265,14 @@ class MatchConfig:
     @property
     def wait_s(self) -> float | None:
         """Wall time a sample may wait for missing inputs; None = forever."""
-        if self.sync is SyncMode.REALTIME:
+        if self.clock_mode is ClockMode.REALTIME:
             return self.realtime_wait
         return self.lockstep_timeout if self.lockstep_timeout > 0.0 else None
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> MatchConfig:
         return cls(
-            sync=SyncMode(values["sync"]),
+            clock_mode=ClockMode(values[CLOCK_MODE]),
             realtime_wait=float(values["realtime_wait"]),
             lockstep_timeout=float(values["lockstep_timeout"]),
             sensor_grace=float(values["sensor_grace"]),

@@ -43,7 +43,7 @@ from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
 from eha_common.schema import default_params
 from eha_common.watchdog import StreamMonitor
-from eha_ftc_switch.config import NODE_NAME, SCHEMA, MatchConfig, SwitchConfig
+from eha_ftc_switch.config import CLOCK_MODE, NODE_NAME, SCHEMA, MatchConfig, SwitchConfig, check_renamed
 from eha_ftc_switch.matching import EstimateSample, Republish, Request, StampMatcher
 from eha_ftc_switch.switch import FlagSwitch, Mode, Reason, Selection, Source
 
@@ -79,6 +79,7 @@ class FtcSwitchNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        check_renamed(getattr(self, "_parameter_overrides", {}))  # e.g. the old 'sync': named with its new name
         self._params = NodeParameters(
             self, SCHEMA, default_params(NODE_NAME), check=self._check, on_change=self._on_params
         )
@@ -97,7 +98,7 @@ class FtcSwitchNode(Node):
 
         # Input guard (docs/security.md): source pinning, stamp discipline, exception boundary; tagged outputs.
         guard = self.input_guard = InputGuard(
-            self, values, INPUT_TOPICS, dt=float(values["sample_period"]), lockstep=values["sync"] == "lockstep"
+            self, values, INPUT_TOPICS, dt=float(values["sample_period"]), lockstep=values[CLOCK_MODE] == "lockstep"
         )
         self._feedback_pub = guard.create_publisher(JointState, topics.FEEDBACK, topics.RELIABLE_QOS)
         self._source_pub = guard.create_publisher(String, topics.FEEDBACK_SOURCE, topics.LATCHED_QOS)
@@ -114,7 +115,7 @@ class FtcSwitchNode(Node):
             float(values["diagnostics_period"]), self._publish_diagnostics, clock=self._steady
         )
         self.get_logger().info(
-            f"ftc_switch: FTC {'on' if values['enabled'] else 'OFF'}, sync={values['sync']}, "
+            f"ftc_switch: FTC {'on' if values['enabled'] else 'OFF'}, clock_mode={values[CLOCK_MODE]}, "
             f"return_policy={values['return_policy']}"
         )
 
@@ -252,7 +253,7 @@ class FtcSwitchNode(Node):
         values = {
             "enabled": cfg.enabled,
             "return_policy": cfg.return_policy.value,
-            "sync": self.matcher.config.sync.value,
+            CLOCK_MODE: self.matcher.config.clock_mode.value,
             "mode": self.switch.mode.value,
             "source": sel.source.value if sel else "",
             "last_stamp_s": f"{self._last_stamp_ns / 1e9:.6f}" if self._last_stamp_ns is not None else "",

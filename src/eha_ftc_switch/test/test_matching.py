@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from eha_ftc_switch.config import MatchConfig, SyncMode
+from eha_ftc_switch.config import ClockMode, MatchConfig
 from eha_ftc_switch.matching import MAX_PENDING, EstimateSample, Republish, Request, StampMatcher
 
 MS = 1_000_000  # ns
@@ -14,12 +14,12 @@ MS = 1_000_000  # ns
 
 def lockstep(timeout: float = 5.0, grace: float = 0.02) -> StampMatcher[str]:
     return StampMatcher(
-        MatchConfig(SyncMode.LOCKSTEP, realtime_wait=0.002, lockstep_timeout=timeout, sensor_grace=grace)
+        MatchConfig(ClockMode.LOCKSTEP, realtime_wait=0.002, lockstep_timeout=timeout, sensor_grace=grace)
     )
 
 
 def realtime(wait: float = 0.002) -> StampMatcher[str]:
-    return StampMatcher(MatchConfig(SyncMode.REALTIME, realtime_wait=wait, lockstep_timeout=5.0))
+    return StampMatcher(MatchConfig(ClockMode.REALTIME, realtime_wait=wait, lockstep_timeout=5.0))
 
 
 @pytest.mark.parametrize("order", ["sef", "esf", "fes", "sfe"])

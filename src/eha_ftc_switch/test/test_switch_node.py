@@ -144,7 +144,7 @@ def test_reset_and_runtime_parameters(ctx) -> None:  # type: ignore[no-untyped-d
         assert not res.successful and "max_hold_samples" in res.reason and "out of range" in res.reason
         res = rig.node.set_parameters([Parameter("return_policy", value="sometimes")])[0]
         assert not res.successful and "return_policy" in res.reason
-        assert not rig.node.set_parameters([Parameter("sync", value="realtime")])[0].successful  # read-only
+        assert not rig.node.set_parameters([Parameter("clock_mode", value="realtime")])[0].successful  # read-only
         # A good one takes effect on the next sample: FTC off forwards the (flagged) sensor.
         assert rig.node.set_parameters([Parameter("enabled", value=False)])[0].successful
         rig.observer(4, 0.23, 0.0, 1.0)
@@ -176,7 +176,7 @@ def test_lockstep_sensor_dropout_is_bridged_after_the_grace(ctx) -> None:  # typ
 
 
 def test_realtime_does_not_wait_for_a_silent_observer(ctx) -> None:  # type: ignore[no-untyped-def]
-    rig = Rig(ctx, [Parameter("sync", value="realtime"), Parameter("realtime_wait", value=0.002)])
+    rig = Rig(ctx, [Parameter("clock_mode", value="realtime"), Parameter("realtime_wait", value=0.002)])
     try:
         for k in range(1, 6):
             rig.plant(k, 0.01 * k)
@@ -193,8 +193,36 @@ def test_realtime_does_not_wait_for_a_silent_observer(ctx) -> None:  # type: ign
         (Parameter("return_policy", value="sometimes"), "return_policy"),
         (Parameter("return_after_samples", value=0), "return_after_samples"),
         (Parameter("max_hold_sample", value=3), "unknown parameter 'max_hold_sample'"),
+        (Parameter("sync", value="realtime"), "parameter 'sync' of node 'ftc_switch' is now 'clock_mode'"),
     ],
 )
 def test_bad_startup_parameter_rejected_with_reason(ctx, override: Parameter, fragment: str) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ParameterError, match=fragment):
         FtcSwitchNode(context=ctx, parameter_overrides=[override])
+
+
+@pytest.mark.parametrize("how", ["-p", "params-file"])
+def test_the_executable_refuses_the_old_sync_name_naming_clock_mode(how: str, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # The real process as a user starts it: the old spelling ends it with exit code 2 and names the new one.
+    import os
+    import subprocess
+    import sys
+
+    if how == "-p":
+        ros_args = ["-p", "sync:=realtime"]
+    else:
+        params = tmp_path / "switch.yaml"
+        params.write_text("ftc_switch:\n  ros__parameters:\n    sync: realtime\n")
+        ros_args = ["--params-file", str(params)]
+    env = {**os.environ, "ROS_DOMAIN_ID": str(testing.random_domain_id()), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "eha_ftc_switch.switch_node", "--ros-args", *ros_args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "parameter 'sync' of node 'ftc_switch' is now 'clock_mode'" in proc.stderr
+    assert "-p clock_mode:=realtime" in proc.stderr

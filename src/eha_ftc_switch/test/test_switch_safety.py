@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from eha_common import testing, topics
-from eha_ftc_switch.config import MatchConfig, SwitchConfig, SyncMode
+from eha_ftc_switch.config import ClockMode, MatchConfig, SwitchConfig
 from eha_ftc_switch.matching import EstimateSample, Request, StampMatcher
 from eha_ftc_switch.switch import FlagSwitch, Mode, Reason, Source
 from eha_ftc_switch.switch_node import FtcSwitchNode
@@ -34,7 +34,7 @@ def test_a_reading_beyond_the_plausible_range_is_fault_evidence() -> None:
 
 
 def _matcher() -> StampMatcher[Any]:
-    return StampMatcher(MatchConfig(SyncMode.LOCKSTEP, 0.002, 5.0))
+    return StampMatcher(MatchConfig(ClockMode.LOCKSTEP, 0.002, 5.0))
 
 
 def _decide(m: StampMatcher[Any], events: list[tuple[str, Any]]) -> Request:

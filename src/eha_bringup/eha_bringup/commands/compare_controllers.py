@@ -2,9 +2,10 @@
 
 Runs the in-process closed loop (eha_belbic.closed_loop: controller core + simulated plant with seeded
 sensor noise, no fault) for each controller and trajectory, prints a Markdown table (RMSE, max error,
-control effort; step-response figures for the multi-step) and, unless --no-doc, refreshes the table in
-docs/controller.md between `<!-- <marker>:begin -->` and `<!-- <marker>:end -->`. Nothing outside the
-markers is touched; the file is replaced atomically.
+control effort; step-response figures for the multi-step) and writes it to a results directory (-o,
+default results/compare-controllers-<date>-<time>/: table.md, rows.json). Only with --write-docs [PATH]
+it refreshes the table in docs/controller.md (or PATH) between `<!-- <marker>:begin -->` and
+`<!-- <marker>:end -->`. Nothing outside the markers is touched; the file is replaced atomically.
 """
 
 from __future__ import annotations
@@ -12,12 +13,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import shlex
-import tempfile
+import sys
 from pathlib import Path
 from typing import Any
 
+from eha_bringup.commands.doc_table import (
+    add_write_docs_arguments,
+    docs_target,
+    replace_between_markers,
+    results_dir,
+    write_atomic,
+)
 from eha_bringup.errors import CommandError
 
 TRAJECTORIES = ("sine", "saw", "multistep")
@@ -34,6 +41,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     ),
 }
 DEFAULT_MARKER = "compare-controllers"
+DOC_NAME = "controller.md"
 
 
 def register(subparsers: Any) -> None:
@@ -59,8 +67,14 @@ def register(subparsers: Any) -> None:
         help="controllers / variants to compare (default: belbic pid)",
     )
     p.add_argument("--trajectories", nargs="+", default=list(TRAJECTORIES), choices=TRAJECTORIES)
-    p.add_argument("--doc", type=Path, default=None, help="Markdown file to refresh (default docs/controller.md)")
-    p.add_argument("--no-doc", action="store_true", help="print only, do not touch the documentation")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        metavar="DIR",
+        help="results directory (default results/compare-controllers-<date>-<time>)",
+    )
+    add_write_docs_arguments(p, DOC_NAME, "refresh the table in")
     p.add_argument("--marker", default=DEFAULT_MARKER, help=f"marker name in the doc (default {DEFAULT_MARKER})")
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON to this file")
     p.set_defaults(func=run)
@@ -159,25 +173,6 @@ def render(rows: list[dict[str, Any]], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def replace_between_markers(text: str, marker: str, body: str, path: Path) -> str:
-    begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
-    i, j = text.find(begin), text.find(end)
-    if i < 0 or j < 0 or j < i:
-        raise CommandError(f"{path} has no '{begin}' ... '{end}' block; add one where the table belongs")
-    return text[: i + len(begin)] + "\n" + body + text[j:]
-
-
-def write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
     # JSON has no inf / NaN: not settled -> "inf", not applicable -> null.
     out: dict[str, Any] = {}
@@ -191,25 +186,20 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def default_doc() -> Path:
-    from eha_common.schema import config_dir
-
-    return config_dir().parent / "docs" / "controller.md"
-
-
 def run(args: argparse.Namespace) -> int:
     if not 0.0 < args.duration <= 3600.0:
         raise CommandError(f"--duration {args.duration!r} must be in (0, 3600] s")
     if args.position_std is not None and not (args.position_std >= 0.0 and math.isfinite(args.position_std)):
         raise CommandError(f"--position-std {args.position_std!r} must be a finite value >= 0 m")
-    doc = None if args.no_doc else (args.doc or default_doc())
-    if doc is not None:
-        if not doc.is_file():
-            raise CommandError(f"documentation file {doc} does not exist (use --doc PATH or --no-doc)")
-        replace_between_markers(doc.read_text(), args.marker, "", doc)  # fail before minutes of runs
+    doc = docs_target(args, DOC_NAME, args.marker)  # checked before minutes of runs
     rows = evaluate(list(args.controllers), list(args.trajectories), args.duration, args.seed, args.position_std)
     table = render(rows, _command_line(args))
     print(table, end="")
+    out = results_dir(args.output, "compare-controllers")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table)
+    (out / "rows.json").write_text(json.dumps([_json_safe(r) for r in rows], indent=2))
+    print(f"[eha compare-controllers] table and rows in {out}/ (table.md, rows.json)", file=sys.stderr)
     if args.json is not None:
         args.json.write_text(json.dumps([_json_safe(r) for r in rows], indent=2))
     if doc is not None:

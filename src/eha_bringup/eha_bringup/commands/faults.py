@@ -2,8 +2,10 @@
 
 In-process by default (the cores the nodes call, same numbers, ~3 s per 20 s variant); `--graph` runs
 each variant through the four-node ROS graph (lockstep) and reads the figures back from its bag. The table
-is printed and written into docs/faults.md between `<!-- fault-catalogue:begin -->` and
-`<!-- fault-catalogue:end -->` (nothing outside the markers changes). Exit code 1 when a bound is not met.
+is printed and written to a results directory (`-o`, default `results/faults-<date>-<time>/`: `table.md`,
+`rows.json`); only `--write-docs [PATH]` writes it into docs/faults.md (or PATH) between
+`<!-- fault-catalogue:begin -->` and `<!-- fault-catalogue:end -->` (nothing outside the markers changes).
+Exit code 1 when a bound is not met.
 """
 
 from __future__ import annotations
@@ -14,27 +16,39 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from eha_bringup.commands import doc_table
+from eha_bringup.commands.doc_table import (
+    add_write_docs_arguments,
+    docs_target,
+    replace_between_markers,
+    results_dir,
+    write_atomic,
+)
 from eha_bringup.errors import CommandError
 
 MARKER = "fault-catalogue"
+DOC_NAME = "faults.md"
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "faults",
-        help="run the fault catalogue (every sensor-fault kind, FTC on) and write docs/faults.md",
+        help="run the fault catalogue (every sensor-fault kind, FTC on); table to results/ (--write-docs: docs)",
         description="Run config/scenarios/catalogue/sensor_faults.yaml: one run per fault kind of the injector "
         "(step, drift, sinusoid, gain 0, gain 0.7, stuck-at, dropout, noise burst, non-finite burst) and a "
         "fault-free reference, FTC on; report detection delay, false alarms and tracking against the "
-        "documented bounds, and write the table into docs/faults.md between its marker comments.",
+        "documented bounds, and write the table to a results directory (-o); --write-docs also writes it into "
+        "docs/faults.md between its marker comments.",
     )
     p.add_argument("--variant", action="append", help="catalogue variant(s) to run (default: all)")
     p.add_argument("--graph", action="store_true", help="run through the ROS graph (4 processes, lockstep)")
     p.add_argument("--duration", type=float, help="override the catalogue's duration (s of sim time)")
     p.add_argument("--onset", type=float, help="move every fault window to start at this time (s)")
     p.add_argument("--bags", type=Path, help="--graph: keep the run bags here (default: a temporary directory)")
-    p.add_argument("--doc", type=Path, help="documentation file to update (default docs/faults.md)")
-    p.add_argument("--no-doc", action="store_true", help="print the table only")
+    p.add_argument(
+        "-o", "--output", type=Path, metavar="DIR", help="results directory (default results/faults-<date>-<time>)"
+    )
+    add_write_docs_arguments(p, DOC_NAME, "write the table into")
     p.add_argument("--json", type=Path, help="also write the rows as JSON to this file")
     p.add_argument("--jobs", type=int, default=1, help="in-process: run this many variants at once (default 1)")
     p.set_defaults(func=main)
@@ -56,13 +70,10 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def default_doc() -> Path:
-    from eha_common.schema import config_dir
-
-    return config_dir().parent / "docs" / "faults.md"
+    return doc_table.default_doc(DOC_NAME)
 
 
 def main(args: argparse.Namespace) -> int:
-    from eha_bringup.commands.compare_controllers import replace_between_markers, write_atomic
     from eha_bringup.results.fault_catalogue import load_catalogue, render, run_catalogue
 
     if args.duration is not None and not 0.0 < args.duration <= 3600.0:
@@ -75,11 +86,7 @@ def main(args: argparse.Namespace) -> int:
         raise CommandError(f"--jobs {args.jobs!r} must be >= 1, and 1 with --graph (one graph at a time)")
     if args.bags is not None and not args.graph:
         raise CommandError("--bags needs --graph (in-process runs record no bag)")
-    doc = None if args.no_doc else (args.doc or default_doc())
-    if doc is not None:
-        if not doc.is_file():
-            raise CommandError(f"documentation file {doc} does not exist (use --doc PATH or --no-doc)")
-        replace_between_markers(doc.read_text(), MARKER, "", doc)  # fail before the runs, not after
+    doc = docs_target(args, DOC_NAME, MARKER)
 
     def progress(v: str) -> None:
         print(f"  {v} ({'graph' if args.graph else 'in-process'})", file=sys.stderr, flush=True)
@@ -97,6 +104,11 @@ def main(args: argparse.Namespace) -> int:
     table = render(rows, _command_line(args))
     print(table, end="")
     data: list[dict[str, Any]] = [r.as_dict() for r in rows]
+    out = results_dir(args.output, "faults")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table)
+    (out / "rows.json").write_text(json.dumps(data, indent=2))
+    print(f"[eha faults] table and rows in {out}/ (table.md, rows.json)", file=sys.stderr)
     if args.json is not None:
         args.json.write_text(json.dumps(data, indent=2))
     if doc is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-DEFAULT_SPIN_TIME = 5.0
+from eha_bringup.commands.discovery import DEFAULT_SPIN_TIME, SETTLE_S
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         type=float,
         default=DEFAULT_SPIN_TIME,
         metavar="S",
-        help=f"longest time to discover the graph (stops earlier once it is stable; default {DEFAULT_SPIN_TIME:g})",
+        help=f"seconds of graph discovery before answering (default {DEFAULT_SPIN_TIME:g}); then until the graph "
+        f"is unchanged for {SETTLE_S:g} s, at most as long again (docs/recording.md)",
     )
     lst.set_defaults(func=cmd_list)
 
@@ -33,10 +34,14 @@ def is_hidden(fqn: str) -> bool:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    from eha_bringup.commands.discovery import graph_picture, settle
+    from eha_bringup.errors import CommandError
     from eha_bringup.graph.session import graph_session
 
+    if not args.spin_time >= 0:
+        raise CommandError(f"--spin-time must be >= 0 s, got {args.spin_time}")
     with graph_session("node") as s:
-        s.discover(args.spin_time)
+        settle(lambda t: s.executor.spin_once(timeout_sec=t), lambda: graph_picture(s.node), args.spin_time)
         own = full_name(s.node.get_name(), s.node.get_namespace())
         names = sorted({full_name(n, ns) for n, ns in s.node.get_node_names_and_namespaces()} - {own})
         if not args.all:

@@ -4,6 +4,12 @@ Publishes at the recorded rate (`--rate` to speed up or slow down, `--loop` to r
 recording's publishers offered (sensor topics best effort), the recorded bytes unchanged (header stamps
 included) and /clock when the graph uses sim time (`--clock`). Default topics: /eha/sensors/* and
 /eha/command; `--topics` chooses others. Ctrl-C (SIGINT) or SIGTERM stop it. docs/tuning.md has examples.
+
+The player stands in for the recorded publishers: each ring topic goes out from a node named as the eha
+nodes expect by default (`plant_sim` for the sensors, `controller` for the command), so an observer started
+with config/observer.yaml takes the replay; `--node-name` changes that. Before playing (and while playing),
+it reads the readers' accepted publishers on /diagnostics and refuses (exit 2) naming a reader that would
+drop the replay as foreign, and the parameter or option that fixes it.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ import time
 from types import FrameType
 
 from eha_bringup.errors import CommandError
+from eha_common.errors import ParameterError
+from eha_common.sources import ROLES, check_node_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -77,10 +85,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument(
         "--node-name",
-        default=None,
-        metavar="NAME",
-        help="the player node's name (default _eha_play_<pid>); a node that pins its sources accepts the replay "
-        "when its sources.* name this node (docs/security.md), e.g. an observer on the bench",
+        action="append",
+        default=[],
+        metavar="[ROLE=]NAME",
+        help="the node the replay comes from: NAME for every played topic, or ROLE=NAME for the topics of one "
+        f"role ({', '.join(ROLES)}; repeatable). Default: the eha node of each topic's role (plant_sim for "
+        "/eha/sensors/*, controller for /eha/command), the name a reader's sources.<role> expects by default "
+        "(docs/security.md); other topics from _eha_play_<pid>",
+    )
+    p.add_argument(
+        "--reader-check",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="seconds to wait (at most) for the readers' reports of the publishers they accept before playing "
+        "(default 2; the check goes on while playing); 0 skips the wait",
     )
     p.add_argument(
         "--live-check",
@@ -93,6 +112,27 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 EXIT_LIVE = 2
+EXIT_REJECTED = 2
+
+
+def node_names(values: list[str]) -> tuple[str | None, dict[str, str]]:
+    """(one node name for all topics, role -> node name) of the --node-name values (CommandError if bad)."""
+    single: str | None = None
+    roles: dict[str, str] = {}
+    for item in values:
+        role, sep, name = item.rpartition("=")
+        try:
+            if sep:
+                if role not in ROLES:
+                    raise CommandError(f"--node-name {item!r}: unknown role {role!r} (roles: {', '.join(ROLES)})")
+                roles[role] = check_node_name(f"--node-name {role}", name)
+            else:
+                single = check_node_name("--node-name", name)
+        except ParameterError as exc:
+            raise CommandError(str(exc)) from exc
+    if single is not None and roles:
+        raise CommandError("--node-name: give either one NAME for every topic or ROLE=NAME values, not both")
+    return single, roles
 
 
 def topic_mapping(names: list[str], namespace: str | None, remaps: list[str]) -> dict[str, str]:
@@ -112,12 +152,13 @@ def topic_mapping(names: list[str], namespace: str | None, remaps: list[str]) ->
 def run(args: argparse.Namespace) -> int:
     if not args.rate > 0:
         raise CommandError(f"--rate must be > 0, got {args.rate}")
-    for name in ("start", "delay", "wait_for_all_acked"):
+    for name in ("start", "delay", "wait_for_all_acked", "reader_check"):
         if not getattr(args, name) >= 0:  # NaN too
             raise CommandError(f"--{name.replace('_', '-')} must be >= 0 s")
     from eha_bringup.bag.reader import open_bag
     from eha_bringup.recording.playback import build_schedule, select_topics
 
+    node_names(args.node_name)  # bad names before the bag is read
     with open_bag(args.bag) as bag:
         names, notes = select_topics(bag, args.topics, args.clock)
         schedule = build_schedule(bag, names, args.pace, args.start, notes)
@@ -130,7 +171,7 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from eha_bringup.recording.player import BagPlayer
+    from eha_bringup.recording.player import BagPlayer, ReaderCheck, Rejection
     from eha_common import topics
 
     stop: list[int] = []
@@ -141,7 +182,19 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     player = None
+    check = None
+
+    def refuse(rejected: list[Rejection]) -> int:
+        print(
+            "eha play: refused: a reader would drop the replay as a foreign publisher (source pinning, "
+            "docs/security.md): " + "; ".join(r.describe() for r in rejected),
+            file=sys.stderr,
+            flush=True,
+        )
+        return EXIT_REJECTED
+
     try:
+        single, roles = node_names(args.node_name)
         names = [t.name for t in schedule.topics] + [topics.CLOCK]  # type: ignore[attr-defined]
         player = BagPlayer(
             schedule,  # type: ignore[arg-type]
@@ -149,7 +202,9 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
             loop=args.loop,
             generate_clock=args.clock == "on",
             rename=topic_mapping(names, args.namespace, args.remap),
-            node_name=args.node_name,
+            node_name=single,
+            sources=roles,
+            open_publishers=False,
         )
         live = player.live_publishers(args.live_check)
         if live and not args.force:
@@ -161,11 +216,12 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
                 file=sys.stderr,
             )
             return EXIT_LIVE
+        player.open()
         for t in player.schedule.topics:
             q = t.qos
             print(
                 f"eha play: {t.name} [{t.msgtype}] {t.count} messages ({q.reliability}, {q.durability}, "
-                f"{q.history} {q.depth})",
+                f"{q.history} {q.depth}) from {player.node_of[t.name]}",
                 file=sys.stderr,
             )
         if args.clock == "on" and not any(t.name == topics.CLOCK for t in player.schedule.topics):
@@ -177,6 +233,11 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
                     f"eha play: no subscriber after {args.wait_for_subscribers:g} s on: {', '.join(missing)}",
                     file=sys.stderr,
                 )
+        if not args.force:
+            check = ReaderCheck(player)
+            rejected = check.wait(min(0.5, args.reader_check), args.reader_check, lambda: bool(stop))
+            if rejected:
+                return refuse(rejected)
         deadline = time.monotonic() + args.delay
         while time.monotonic() < deadline and not stop:
             time.sleep(0.01)
@@ -187,7 +248,11 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
             file=sys.stderr,
             flush=True,
         )
-        summary = player.play(lambda: bool(stop))
+        reader_check = check
+        summary = player.play(lambda: bool(stop) or bool(reader_check is not None and reader_check.rejected))
+        if check is not None and check.rejected and not stop:
+            print(summary.describe(sched, args.rate), flush=True)
+            return refuse(check.rejected)
         if stop:
             summary.stopped = f"stopped by {signal.Signals(stop[0]).name}"
         elif args.wait_for_all_acked > 0:
@@ -201,6 +266,8 @@ def _play(args: argparse.Namespace, schedule: object) -> int:
         print(summary.describe(sched, args.rate), flush=True)
         return 0
     finally:
+        if check is not None:
+            check.close()
         if player is not None:
             player.destroy()
         rclpy.try_shutdown()

@@ -3,6 +3,9 @@
 SIGINT / SIGTERM end the recording cleanly: the recorder takes what is already queued for it, writes
 it, closes the bag (summary, footer, metadata.yaml) and prints how many messages it received and
 wrote. After a SIGKILL run `eha record --recover BAG` (docs/recording.md).
+
+Exit code (like `eha run`): 0 when `--duration` ended the recording, 130 when SIGINT (Ctrl-C) or SIGTERM did
+(the bag is complete either way), 2 on bad arguments or an existing output directory.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from types import FrameType
 
 from eha_bringup.errors import BagExistsError, CommandError
 
+EXIT_INTERRUPTED = 130
 DEFAULT_DIR = Path("bags")
 
 
@@ -27,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description=(
             "Record topics of the live graph into a rosbag2 bag (MCAP storage, metadata version 9). "
             "Default: every /eha topic plus /clock and /diagnostics, discovered while recording. "
-            "Stop with Ctrl-C (SIGINT) or SIGTERM: the bag is complete and holds every message received."
+            "Stop with Ctrl-C (SIGINT) or SIGTERM: the bag is complete and holds every message received "
+            "(exit code 130; 0 when --duration ended it)."
         ),
     )
     p.add_argument("-o", "--output", metavar="DIR", help="bag directory to create (default: bags/eha_<date-time>)")
@@ -110,7 +115,7 @@ def _record(args: argparse.Namespace, output: Path) -> int:
         why = signal.Signals(stop[0]).name if stop else "duration reached"
         print(f"eha record: stopped ({why}); {drained} queued messages taken after the stop", flush=True)
         print(summary.describe(), flush=True)
-        return 0
+        return EXIT_INTERRUPTED if stop else 0
     finally:
         if recorder is not None:
             recorder.destroy()

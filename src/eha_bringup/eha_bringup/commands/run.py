@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -10,28 +11,28 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from eha_bringup.errors import CommandError
-from eha_common.schema import _Loader
+from eha_common.param_names import Overrides
 
 DEFAULT_BAGS = Path("bags")
 
 
-def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
-    """`-p node.param=value` (value parsed as YAML) -> {node: {param: value}}."""
-    out: dict[str, dict[str, Any]] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        node, dot, param = key.partition(".")
-        if not sep or not dot or not param:
-            raise CommandError(f"override {item!r} must look like NODE.PARAM=VALUE (e.g. observer.detector.kappa=0.05)")
-        try:
-            value = yaml.load(raw, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
-        except yaml.YAMLError as exc:
-            raise CommandError(f"override {item!r}: value is not valid YAML: {exc}") from exc
-        out.setdefault(node, {})[param] = value
-    return out
+def parse_overrides(items: list[str], params_files: Sequence[str | Path] = ()) -> Overrides:
+    """Node-keyed overrides: each params file (every section a node or an rcl wildcard), then each `-p` item.
+
+    `-p NODE.PARAM=VALUE` or `-p NODE.PARAM:=VALUE` (the ROS spelling), the value parsed as YAML -> {node:
+    {param: value}}, remembering where each value came from. An unknown node (`obsrver.detector.kappa=...`,
+    `detector.kappa=...`) or file section (`obsrver:`) is a ParameterError with a did-you-mean (exit 2); an
+    unknown parameter of a known node is refused when the run's parameters are put together
+    (Scenario.node_params), naming the item.
+    """
+    from eha_bringup.scenario.param_check import param_names
+    from eha_common.param_names import params_file_overrides, parse_node_overrides
+
+    out = Overrides()
+    for path in params_files:
+        params_file_overrides(path, into=out)
+    return parse_node_overrides(items, param_names(), into=out)
 
 
 def parse_kill_at(items: list[str]) -> dict[str, float]:
@@ -101,7 +102,27 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         help="when a node dies, keep the others running (and recording) this many seconds, then stop (default 2)",
     )
     p.add_argument(
-        "-p", dest="overrides", action="append", default=[], metavar="NODE.PARAM=VALUE", help="parameter override"
+        "-p",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="parameter override, e.g. observer.detector.kappa=0.02 (or the ROS spelling NODE.PARAM:=VALUE); "
+        "an unknown node or parameter is an error (exit 2)",
+    )
+    p.add_argument(
+        "--params-file",
+        dest="params_files",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="ROS 2 params file with node sections (observer:, /**, ...), applied before -p; a section naming "
+        "no node is an error",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the runs as one JSON line (a list of rows) on stdout instead of the summary table",
     )
 
 
@@ -125,7 +146,7 @@ def run_variants(args: argparse.Namespace, scenario_names: Sequence[str]) -> lis
     """
     from eha_bringup.scenario.definition import load_scenario
 
-    overrides = parse_overrides(args.overrides)
+    overrides = parse_overrides(args.overrides, getattr(args, "params_files", None) or [])
     if args.seed is not None:
         overrides.setdefault("plant_sim", {})["seed"] = args.seed
     if getattr(args, "fused", False) and not args.no_ros:
@@ -143,6 +164,7 @@ def run_variants(args: argparse.Namespace, scenario_names: Sequence[str]) -> lis
                 f"bag {args.bags / name} exists already (recorded runs are never overwritten); use --tag or --bags"
             )
     jobs = graph_jobs(args, len(runs))
+    refuse_live_graphs(args, jobs)
     if jobs == 1:
         return [_run_graph(scenario, variant, name, args, overrides) for scenario, variant, name in runs]
     return _run_graph_parallel(runs, args, overrides, jobs)
@@ -168,6 +190,30 @@ def graph_jobs(args: argparse.Namespace, runs: int) -> int:
             "choose a smaller --domain-id or fewer --jobs"
         )
     return jobs
+
+
+def refuse_live_graphs(args: argparse.Namespace, jobs: int) -> None:
+    """CommandError (exit 2) naming every eha graph live on the domains the runs will use (base .. base + jobs - 1):
+    two graphs on one domain would take each other's samples (docs/recording.md "One run per domain")."""
+    import os
+
+    from eha_bringup.graph.identity import live_graphs
+    from eha_bringup.graph.run import graph_env
+
+    base = _base_domain(args)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = graph_env(base)["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+    domains = list(range(base, base + jobs))
+    live = live_graphs(domains)
+    if not live:
+        return
+    where = "; ".join(g.describe() for g in live)
+    busy = {g.domain for g in live}
+    free = next((d for d in range(base + jobs, 102) if d not in busy), None)
+    hint = f" (e.g. --domain-id {free})" if free is not None and jobs == 1 else ""
+    raise CommandError(
+        f"another eha graph is live on the domain this run would use: {where}. Stop it (Ctrl-C in its terminal, "
+        f"or SIGINT its processes) or run this one on a free domain with --domain-id N{hint}"
+    )
 
 
 def _base_domain(args: argparse.Namespace) -> int:
@@ -272,13 +318,15 @@ def _run_graph(
 ) -> dict:
     """One graph run (in a worker process of `_run_graph_parallel` too); `labelled`: progress as lines naming the
     run and its domain (runs in parallel share the terminal)."""
+    from eha_bringup.graph.identity import new_run_id
     from eha_bringup.graph.run import run_graph
 
     bag = args.bags / name  # checked free by run_variants before the first run
     args.bags.mkdir(parents=True, exist_ok=True)
     label = "composed" if args.composed else "4 processes"
     domain = f", domain {args.domain_id}" if labelled else ""
-    print(f"  {name}: {args.mode}, {label}{domain} -> {bag}", file=sys.stderr)
+    run_id = new_run_id()
+    print(f"  {name}: {args.mode}, {label}{domain} -> {bag} (run {run_id})", file=sys.stderr)
 
     total = float(args.duration if args.duration is not None else scenario.duration)
     progress = RunProgress(total, tty=sys.stderr.isatty() and not labelled, label=name if labelled else "")
@@ -302,6 +350,7 @@ def _run_graph(
         duration=args.duration,
         overrides=overrides,
         progress=progress,
+        run_id=run_id,
         **extra,
     )
     progress.done()
@@ -323,13 +372,78 @@ def _run_graph(
         "interrupted": res.interrupted,
         "stalled": res.stalled,
         "foreign_messages": res.foreign_messages,
+        "run_id": res.run_id,
+        "foreign_run_writers": res.foreign_run_writers,
     }
     if res.interrupted:
         print(f"    interrupted; bag {bag} holds everything received ({res.messages} messages)", file=sys.stderr)
+    elif res.foreign_run_writers:
+        print(
+            f"    FAILED: writers of another run on {', '.join(res.foreign_run_writers)}; "
+            f"their samples are not in {bag}",
+            file=sys.stderr,
+        )
     elif res.stalled:
         logs = bag.parent / f".{name}.logs"
         print(f"    the graph stalled (no progress); see the logs in {logs}", file=sys.stderr)
     return row
+
+
+def _status(row: Mapping[str, Any]) -> str:
+    if row.get("ok"):
+        return "ok"
+    if row.get("interrupted"):
+        return "interrupted"
+    if row.get("foreign_run_writers"):
+        return "FAILED: another run's writers"
+    if row.get("dead_node"):
+        return f"FAILED: {row['dead_node']} died"
+    if row.get("stalled"):
+        return "FAILED: stalled"
+    return "FAILED"
+
+
+def summary_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The human summary `eha run` ends with: one line per run (status, run time, rate, messages, bag)."""
+    head = ("run", "status", "mode", "run time", "cycles/s", "messages", "foreign", "bag")
+    lines = []
+    for r in rows:
+        foreign = sum((r.get("foreign_messages") or {}).values())
+        if "sim_time_s" in r:
+            lines.append(
+                (
+                    str(r["run"]),
+                    _status(r),
+                    str(r.get("mode", "")),
+                    f"{r['sim_time_s']:.3f} s",
+                    f"{r.get('cycles_per_s', 0.0):.0f}",
+                    str(r.get("messages", "")),
+                    str(foreign),
+                    str(r.get("bag", "")),
+                )
+            )
+        else:  # --no-ros: the in-process metrics row
+            b, a = r.get("rmse_before_fault_m"), r.get("rmse_after_fault_m")
+            rmse = " / ".join("-" if v is None else f"{v * 1e3:.2f}" for v in (b, a))
+            dur = r.get("duration_s")
+            lines.append(
+                (
+                    str(r["run"]),
+                    _status(r),
+                    str(r.get("mode", "")),
+                    "" if dur is None else f"{dur:.3f} s",
+                    "",
+                    "",
+                    "",
+                    f"(no bag; RMSE before / after fault {rmse} mm)",
+                )
+            )
+    widths = [max(len(h), *(len(x[i]) for x in lines)) for i, h in enumerate(head)] if lines else [len(h) for h in head]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    out = [fmt.format(*head), fmt.format(*("-" * w for w in widths)), *(fmt.format(*x) for x in lines)]
+    n_ok = sum(1 for r in rows if r.get("ok"))
+    out.append(f"{n_ok} of {len(rows)} runs ok (--json: the rows as JSON)")
+    return "\n".join(line.rstrip() for line in out)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -337,8 +451,17 @@ def main(args: argparse.Namespace) -> int:
     if not args.no_report and not args.no_ros:
         from eha_bringup.results.report import report_runs
 
-        report_runs([Path(r["bag"]) for r in rows if r.get("bag")], rows)
-    print(json.dumps(rows, indent=None))
+        # A run that saw another run's writer is no run of its scenario: its bag is kept, not reported.
+        bags = [Path(r["bag"]) for r in rows if r.get("bag") and not r.get("foreign_run_writers")]
+        if getattr(args, "json", False):  # stdout is the JSON line alone: where the report went goes to stderr
+            with contextlib.redirect_stdout(sys.stderr):
+                report_runs(bags, rows)
+        else:
+            report_runs(bags, rows)
+    if getattr(args, "json", False):
+        print(json.dumps(rows, indent=None))
+    else:
+        print(summary_table(rows))
     failed = [r for r in rows if not r["ok"]]
     for r in failed:
         if r.get("dead_node"):
@@ -347,6 +470,8 @@ def main(args: argparse.Namespace) -> int:
                 f"t = {r.get('death_time_s')} s",
                 file=sys.stderr,
             )
+        for topic, writers in (r.get("foreign_run_writers") or {}).items():
+            print(f"eha run: {r['run']}: another run's writer on {topic}: {'; '.join(writers)}", file=sys.stderr)
     if any(r.get("interrupted") for r in rows):
         return 130
     return 1 if failed else 0

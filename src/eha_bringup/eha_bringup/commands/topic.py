@@ -15,9 +15,8 @@ import time
 from collections import deque
 from typing import Any
 
+from eha_bringup.commands.discovery import DEFAULT_SPIN_TIME, SETTLE_S
 from eha_bringup.errors import CommandError
-
-DEFAULT_SPIN_TIME = 5.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -61,8 +60,17 @@ def _spin_time(p: argparse.ArgumentParser) -> None:
         type=float,
         default=DEFAULT_SPIN_TIME,
         metavar="S",
-        help=f"longest time to discover the graph (stops earlier once it is stable; default {DEFAULT_SPIN_TIME:g})",
+        help=f"seconds of graph discovery before answering (default {DEFAULT_SPIN_TIME:g}); then until the graph "
+        f"is unchanged for {SETTLE_S:g} s, at most as long again (docs/recording.md)",
     )
+
+
+def _discover(s: Any, spin_time: float, topic: str | None = None) -> None:
+    from eha_bringup.commands.discovery import graph_picture, settle
+
+    if not spin_time >= 0:
+        raise CommandError(f"--spin-time must be >= 0 s, got {spin_time}")
+    settle(lambda t: s.executor.spin_once(timeout_sec=t), lambda: graph_picture(s.node, topic), spin_time)
 
 
 def _topic(name: str) -> str:
@@ -75,7 +83,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     from eha_bringup.graph.session import graph_session
 
     with graph_session("topic") as s:
-        s.discover(args.spin_time)
+        _discover(s, args.spin_time)
         for name, types in sorted(s.node.get_topic_names_and_types()):
             print(f"{name} [{', '.join(types)}]" if args.show_types else name)
     return 0
@@ -198,10 +206,18 @@ def cmd_info(args: argparse.Namespace) -> int:
 
     topic = _topic(args.topic)
     with graph_session("topic") as s:
-        s.discover(args.spin_time)
-        types = dict(s.node.get_topic_names_and_types()).get(topic)
+        _discover(s, args.spin_time, topic)
+        known = dict(s.node.get_topic_names_and_types())
+        types = known.get(topic)
         if types is None:
-            raise CommandError(f"unknown topic '{topic}'")
+            import difflib
+
+            close = difflib.get_close_matches(topic, list(known), n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise CommandError(
+                f"unknown topic '{topic}' (not on the graph after {args.spin_time:g} s of discovery{hint}; a "
+                "graph that is still starting may need a longer --spin-time)"
+            )
         own = s.node.get_name()
         pubs = [i for i in s.node.get_publishers_info_by_topic(topic) if i.node_name != own]
         subs = [i for i in s.node.get_subscriptions_info_by_topic(topic) if i.node_name != own]

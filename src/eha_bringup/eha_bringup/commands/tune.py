@@ -56,9 +56,27 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--settle", type=float, help="s after a fault ends that are not fault-free evidence (0.5)")
     p.add_argument("--merge-gap", type=float, help="faults closer than this (s) count as one (0.1)")
-    p.add_argument("--params-file", metavar="FILE", help="observer parameters (ROS params file, as for the node)")
     p.add_argument(
-        "-p", "--param", action="append", default=[], metavar="NAME=VALUE", help="observer parameter override"
+        "--initial",
+        choices=("auto", "config", "recording"),
+        help="how the replay starts: auto (default: the configured start-up where the recording starts at the "
+        "plant's start, stamp 0; else from the recording), config (initial.* as the live node), recording (the "
+        "first position reading, the pressure readings, velocity 0)",
+    )
+    p.add_argument(
+        "--params-file",
+        metavar="FILE",
+        help="observer parameters (ROS params file, as for the node: sections observer:, /**, ...; a section "
+        "naming no node is an error)",
+    )
+    p.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="observer parameter override, e.g. detector.kappa=0.02 (or detector.kappa:=0.02); an unknown name "
+        "is an error",
     )
     p.add_argument("--save-series", action="store_true", help="also write the d^s series (series_<bag>.npz)")
     p.add_argument("--no-plot", action="store_true", help="do not draw the PNG figures")
@@ -67,33 +85,57 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def _value(text: str) -> Any:
-    import yaml
-
-    from eha_common.schema import _Loader
-
-    try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
-    except yaml.YAMLError:
-        return text
-
-
-def _observer_params(params_file: str | None, overrides: dict[str, Any]) -> dict[str, Any]:
-    from eha_common.schema import default_params, load_params_file
+def _observer_params(
+    params_file: str | None, spec_params: dict[str, Any], items: list[str], config: str | None = None
+) -> dict[str, Any]:
+    """The observer's parameters: config/observer.yaml, the params file (its sections checked by rcl's rules:
+    `observer`, `/**`, ...; a section naming no node is an error), the --config file's `params`, then each
+    `-p NAME=VALUE` / `-p NAME:=VALUE`. An unknown name is an error naming where it came from, with a
+    did-you-mean; a bad value names the parameter."""
+    from eha_common.param_names import Origin, check_param_names, parse_param_items
+    from eha_common.schema import _flatten, config_dir, default_params, load_params_file
     from eha_observer.config import NODE_NAME, SCHEMA
 
-    values = default_params(NODE_NAME)
+    given = parse_param_items(items, "-p")
+    layers: list[tuple[dict[str, Any], Origin]] = [(default_params(NODE_NAME), str(config_dir() / "observer.yaml"))]
     if params_file:
-        values.update(load_params_file(params_file, NODE_NAME))
-    values.update(overrides)
+        layers.append((load_params_file(params_file, NODE_NAME), f"parameter file {params_file}"))
+    if spec_params:
+        flat: dict[str, Any] = {}
+        _flatten("", spec_params, flat)  # `detector: {kappa: 0.02}` is `detector.kappa`, as in a params file
+        layers.append((flat, f"--config {config}, 'params'" if config else "'params'"))
+    layers.append(({k: v for k, (v, _) in given.items()}, lambda name: given[name][1]))
+    values: dict[str, Any] = {}
+    for layer, origin in layers:
+        check_param_names(NODE_NAME, layer, SCHEMA.specs, origin)
+        values.update(layer)
     return SCHEMA.validate(values)
+
+
+def bag_root(bag: Path) -> Path:
+    """The directory that belongs to the bag `bag` (no output may go there), or the file itself.
+
+    A bag directory is the bag; a storage file is part of the bag directory holding it when that directory is a
+    rosbag2 bag (it has metadata.yaml, or the file is named `<directory>_<n>.mcap/.db3` as rosbag2 names them, or
+    `<directory>.mcap`:
+    a bag whose recorder was killed before writing metadata.yaml); otherwise a bare .mcap / .db3 stands alone,
+    and only the file itself is the bag (`eha tune run.mcap` from the folder holding it writes beside it).
+    """
+    res = bag.resolve()
+    if res.is_dir():
+        return res
+    parent = res.parent
+    stem, _, index = res.stem.rpartition("_")
+    if (parent / "metadata.yaml").exists() or res.stem == parent.name or (stem == parent.name and index.isdigit()):
+        return parent
+    return res
 
 
 def _output_dir(arg: str | None, bags: list[Path]) -> Path:
     out = Path(arg) if arg else Path("tuning") / datetime.now().strftime("tune_%Y_%m_%d-%H_%M_%S")
     res = out.resolve()
     for b in bags:
-        root = b.resolve() if b.is_dir() else b.resolve().parent
+        root = bag_root(b)
         if res == root or root in res.parents:
             raise CommandError(f"output directory '{out}' lies inside the input bag '{b}'; nothing is written there")
     if out.exists() and any(out.iterdir()):
@@ -112,13 +154,7 @@ def run(args: argparse.Namespace) -> int:
     bag_args = args.bags or spec.bags
     if not bag_args:
         raise CommandError("no bag given (BAG arguments or 'bags:' in the --config file)")
-    overrides = dict(spec.params)
-    for item in args.param:
-        if "=" not in item:
-            raise CommandError(f"--param '{item}' must be NAME=VALUE")
-        name, text = item.split("=", 1)
-        overrides[name.strip()] = _value(text)
-    values = _observer_params(args.params_file or spec.params_file, overrides)
+    values = _observer_params(args.params_file or spec.params_file, dict(spec.params), args.param, args.config)
     cfg = ObserverConfig.from_params(values)
     det = DetectorConfig.from_params(values)
     plant = load_plant_params(str(values["plant_params_file"]), cfg.sample_period)
@@ -178,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
     t1 = time.perf_counter()
     with bar:
         policy = plant_command_policy(str(values["plant_params_file"]))
-        result = tuning.tune(recordings, cfg, det, plant, grid, options, labels, bar.update, policy)
+        initial = args.initial or spec.initial or "auto"
+        result = tuning.tune(recordings, cfg, det, plant, grid, options, labels, bar.update, policy, initial=initial)
     t_tune = time.perf_counter() - t1
     recorded = sum(r.duration for r in recordings) * len(grid.noise_settings())
     # Files first: a closed terminal (| head) must not lose the results.

@@ -136,7 +136,7 @@ class GraphLauncher:
     def stop(self, timeout_s: float = 5.0) -> dict[str, int]:
         """SIGINT every node, then SIGTERM, then SIGKILL after `timeout_s` each; returns exit codes."""
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            alive = [p for p in self.processes.values() if p.returncode() is None]
+            alive = [p for p in self.processes.values() if p.popen is not None and p.returncode() is None]
             if not alive:
                 break
             for p in alive:

@@ -30,6 +30,7 @@ from typing import Any
 import yaml
 
 from eha_bringup.errors import CommandError
+from eha_bringup.graph.identity import RunMembership, new_run_id, run_node_name
 from eha_bringup.graph.launcher import GraphLauncher, NodeProcess
 from eha_bringup.scenario.definition import NODES, Scenario, graph_params, write_params_file
 
@@ -63,10 +64,14 @@ class GraphRunResult:
     # Samples from foreign publishers on ring topics seen during the run (dropped), by topic: the most any
     # one receiver (a node's input guard, this runner, its recorder) counted (docs/security.md).
     foreign_messages: dict[str, int] = field(default_factory=dict)
+    run_id: str = ""
+    # Writers of another run (the expected node name, a process that is not one of this run's) seen on ring
+    # topics: topic -> descriptions. Any makes the run fail (graph/identity.py, docs/recording.md).
+    foreign_run_writers: dict[str, list[str]] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
-        return self.dead_node is None and not self.interrupted and not self.stalled
+        return self.dead_node is None and not self.interrupted and not self.stalled and not self.foreign_run_writers
 
     @property
     def cycles_per_s(self) -> float:
@@ -175,6 +180,7 @@ def run_graph(
     kill_at: Mapping[str, float] | None = None,
     domain_id: int | None = None,
     after_death: float = AFTER_DEATH_S,
+    run_id: str | None = None,
 ) -> GraphRunResult:
     """Run `variant` of `scenario` through the graph and record it to `bag_dir` (must not exist).
 
@@ -184,6 +190,9 @@ def run_graph(
     stops; the result names the node, its exit code and the time of death (docs/safety.md).
     `domain_id` sets ROS_DOMAIN_ID for the nodes and the recorder (default: the environment's, or 0).
     Peers are discovered on localhost only unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+    `run_id` (default: a new one) names the runner's node `eha_run_<run_id>` and is stored in the bag's
+    `eha.run_id`. A writer of another run on a ring topic (graph/identity.py) fails the run; the recorder
+    does not write its samples.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -211,8 +220,12 @@ def run_graph(
     # The recorder's context in this process reads the discovery range from os.environ at rclpy.init.
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
     domain = int(env["ROS_DOMAIN_ID"])
+    run_id = run_id or new_run_id()
+    membership = RunMembership(run_id)
 
-    with tempfile.TemporaryDirectory(prefix=f"eha-{name}-") as tmp:
+    # The stop flag from the first moment: a Ctrl-C while the graph is being set up (a cold start under load
+    # takes seconds) is the same clean stop as one mid-run, never a KeyboardInterrupt out of a half-made graph.
+    with _StopFlag() as stop, tempfile.TemporaryDirectory(prefix=f"eha-{name}-") as tmp:
         params_file = write_params_file(params, Path(tmp) / "params.yaml")
         log_dir = bag_dir.parent / f".{name}.logs"
         custom = {
@@ -221,6 +234,7 @@ def run_graph(
             "eha.mode": mode,
             "eha.composed": str(composed).lower(),
             "eha.duration": repr(duration),
+            "eha.run_id": run_id,
             "eha.params": yaml.safe_dump({n: dict(v) for n, v in params.items()}, sort_keys=True),
         }
         if composed:
@@ -246,6 +260,7 @@ def run_graph(
                 custom_data=custom,
                 writer_process=True,
                 sources=_guard_values(params),
+                membership=membership,
             )
             recorder.node.get_logger().set_level(LoggingSeverity.WARN)
             executor.add_node(recorder.node)
@@ -272,7 +287,8 @@ def run_graph(
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             last_truth_ns[0] = max(last_truth_ns[0], ns)
 
-        watch = rclpy.create_node("eha_run_watch", context=ctx, start_parameter_services=False)
+        watch = rclpy.create_node(run_node_name(run_id), context=ctx, start_parameter_services=False)
+        other_runs = _OtherRunWriters(watch, membership, _guard_values(params))
         # Pinned like the nodes' inputs: only the controller's commands and the plant's own samples count.
         guard = InputGuard(
             watch, _guard_values(params), (topics.COMMAND, topics.TRUTH), dt=1e-3, lockstep=mode == "lockstep"
@@ -287,112 +303,120 @@ def run_graph(
         start_client = watch.create_client(Trigger, "/plant_sim/start")
         stop_client = watch.create_client(Trigger, "/plant_sim/stop")
 
-        result = GraphRunResult(name, bag_dir, mode, composed, 0.0, 0.0, 0, {})
+        result = GraphRunResult(name, bag_dir, mode, composed, 0.0, 0.0, 0, {}, run_id=run_id)
         t0 = time.monotonic()
         killed: set[str] = set()
         death_wall: float | None = None
         loop_end: float | None = None  # wall time the run itself ended (before the recorder's catch-up)
-        with _StopFlag() as stop:
+        if not stop.event.is_set():  # a stop before the nodes started: none is started
             launcher.start()
-            try:
-                if recorder is not None:
-                    _start_when_recording(executor, recorder, start_client, launcher, stop.event, result, matched)
-                    first_sample_wall[0] = time.monotonic()  # t = 0 of the run (realtime too: the start request)
-                last_progress_ns, last_progress_wall, last_report = -1, time.monotonic(), 0.0
-                while True:
-                    executor.spin_once(timeout_sec=0.02)
-                    now = time.monotonic()
-                    sim_ns = max(last_cmd_ns[0], 0)
-                    if stop.event.is_set():
-                        result.interrupted = True
-                        break
-                    dead = launcher.dead()
-                    if composed and dead == [("composed", 0)]:
-                        break  # the composed process finished the run and closed its bag
-                    if dead and death_wall is None:
-                        death_wall = now
-                        result.dead_node, result.death_exit_code = dead[0]
-                        run_s = sim_ns / 1e9 if mode == "lockstep" else now - (first_sample_wall[0] or now)
-                        result.death_sim_time_s = run_s
-                        how = "killed by kill_at" if result.dead_node in killed else "died"
-                        print(
-                            f"eha run: node '{result.dead_node}' {how} (exit code {result.death_exit_code}) at "
-                            f"t = {run_s:.3f} s; the other nodes run on for {after_death:g} s, then the run stops",
-                            file=sys.stderr,
-                        )
-                    if death_wall is not None and now - death_wall >= after_death:
-                        break
-                    # Run time of the kill: sim time in lockstep; wall time since the start request in realtime
-                    # (realtime stamps are wall-clock epochs, not run times).
-                    run_ns = sim_ns if mode == "lockstep" else (now - (first_sample_wall[0] or now)) * 1e9
-                    for node, at in (kill_at or {}).items():
-                        if node not in killed and run_ns >= at * 1e9:
-                            launcher.kill(node)
-                            killed.add(node)
-                    if mode == "lockstep":
-                        # The plant's own last sample and its answer (composed: ends when its process exits).
-                        if min(last_truth_ns[0], last_cmd_ns[0]) >= stop_ns and not composed:
-                            break
-                        if sim_ns != last_progress_ns:
-                            last_progress_ns, last_progress_wall = sim_ns, now
-                        limit = _START_TIMEOUT_S if last_cmd_ns[0] < 0 else _STALL_TIMEOUT_S
-                        if now - last_progress_wall > limit:
-                            result.stalled = True
-                            break
-                    else:
-                        # composed: its plant stops at `duration` and the process exits after closing its bag
-                        # (the `dead` check above); this is only its ceiling.
-                        limit = duration + (_STALL_TIMEOUT_S if composed else 0.0)
-                        if first_sample_wall[0] and now - first_sample_wall[0] >= limit:
-                            result.stalled = composed
-                            break
-                        if not first_sample_wall[0] and now - t0 > _START_TIMEOUT_S:
-                            result.stalled = True
-                            break
-                    if progress is not None and now - last_report > 1.0:
-                        last_report = now
-                        progress(sim_ns / 1e9 if mode == "lockstep" else now - (first_sample_wall[0] or now))
-                loop_end = time.monotonic()
-                if recorder is not None:
-                    result.catch_up_s = _catch_up(
-                        executor,
-                        recorder,
-                        stop_client,
-                        launcher,
-                        last_cmd_ns,
-                        10.0 if result.interrupted else _CATCH_UP_S,
+        for proc in launcher.processes.values():
+            membership.add(proc.popen.pid if proc.popen is not None else None)
+        try:
+            if recorder is not None:
+                _start_when_recording(
+                    executor, recorder, start_client, launcher, stop.event, result, matched, other_runs
+                )
+                first_sample_wall[0] = time.monotonic()  # t = 0 of the run (realtime too: the start request)
+            last_progress_ns, last_progress_wall, last_report = -1, time.monotonic(), 0.0
+            while True:
+                executor.spin_once(timeout_sec=0.02)
+                now = time.monotonic()
+                sim_ns = max(last_cmd_ns[0], 0)
+                if stop.event.is_set():
+                    result.interrupted = True
+                    break
+                if other_runs.seen:
+                    break  # another run's writer on a ring topic: this run's data cannot be trusted; it fails
+                dead = launcher.dead()
+                if composed and dead == [("composed", 0)]:
+                    break  # the composed process finished the run and closed its bag
+                if dead and death_wall is None:
+                    death_wall = now
+                    result.dead_node, result.death_exit_code = dead[0]
+                    run_s = sim_ns / 1e9 if mode == "lockstep" else now - (first_sample_wall[0] or now)
+                    result.death_sim_time_s = run_s
+                    how = "killed by kill_at" if result.dead_node in killed else "died"
+                    print(
+                        f"eha run: node '{result.dead_node}' {how} (exit code {result.death_exit_code}) at "
+                        f"t = {run_s:.3f} s; the other nodes run on for {after_death:g} s, then the run stops",
+                        file=sys.stderr,
                     )
-                grace_end = time.monotonic() + _GRACE_S
-                while time.monotonic() < grace_end:
-                    executor.spin_once(timeout_sec=0.02)
-            finally:
-                end = time.monotonic()
-                result.wall_time_s = (end - first_sample_wall[0]) if first_sample_wall[0] else 0.0
-                # Realtime: the run's own length (the plant's 1 kHz from the start request to the stop), not the
-                # wait for a recorder that fell behind (`catch_up_s`; up to a minute for 4 processes here).
-                run_end = end if loop_end is None else loop_end
-                run_wall = (run_end - first_sample_wall[0]) if first_sample_wall[0] else 0.0
-                result.sim_time_s = max(last_cmd_ns[0], 0) / 1e9 if mode == "lockstep" else run_wall
-                result.exit_codes = launcher.stop()
-                # Messages still queued after the nodes stopped belong to the run too.
-                drain_end = time.monotonic() + 0.2
-                while time.monotonic() < drain_end:
-                    executor.spin_once(timeout_sec=0.02)
-                result.foreign_messages = _merge_counts(guard.counters.foreign, *matched.foreign.values())
-                if recorder is not None:
-                    result.foreign_messages = _merge_counts(result.foreign_messages, recorder.foreign)
-                executor.remove_node(watch)
-                if recorder is not None:
-                    executor.remove_node(recorder.node)
-                    result.messages = recorder.close().written
-                    recorder.destroy()
+                if death_wall is not None and now - death_wall >= after_death:
+                    break
+                # Run time of the kill: sim time in lockstep; wall time since the start request in realtime
+                # (realtime stamps are wall-clock epochs, not run times).
+                run_ns = sim_ns if mode == "lockstep" else (now - (first_sample_wall[0] or now)) * 1e9
+                for node, at in (kill_at or {}).items():
+                    if node not in killed and run_ns >= at * 1e9:
+                        launcher.kill(node)
+                        killed.add(node)
+                if mode == "lockstep":
+                    # The plant's own last sample and its answer (composed: ends when its process exits).
+                    if min(last_truth_ns[0], last_cmd_ns[0]) >= stop_ns and not composed:
+                        break
+                    if sim_ns != last_progress_ns:
+                        last_progress_ns, last_progress_wall = sim_ns, now
+                    limit = _START_TIMEOUT_S if last_cmd_ns[0] < 0 else _STALL_TIMEOUT_S
+                    if now - last_progress_wall > limit:
+                        result.stalled = True
+                        break
                 else:
-                    result.messages = _bag_message_count(bag_dir)
-                    _composed_times(bag_dir, result)
-                watch.destroy_node()
-                executor.shutdown()
-                rclpy.try_shutdown(context=ctx)
-                result.logs = {n: p.log_tail() for n, p in launcher.processes.items()}
+                    # composed: its plant stops at `duration` and the process exits after closing its bag
+                    # (the `dead` check above); this is only its ceiling.
+                    limit = duration + (_STALL_TIMEOUT_S if composed else 0.0)
+                    if first_sample_wall[0] and now - first_sample_wall[0] >= limit:
+                        result.stalled = composed
+                        break
+                    if not first_sample_wall[0] and now - t0 > _START_TIMEOUT_S:
+                        result.stalled = True
+                        break
+                if progress is not None and now - last_report > 1.0:
+                    last_report = now
+                    progress(sim_ns / 1e9 if mode == "lockstep" else now - (first_sample_wall[0] or now))
+            loop_end = time.monotonic()
+            if recorder is not None:
+                result.catch_up_s = _catch_up(
+                    executor,
+                    recorder,
+                    stop_client,
+                    launcher,
+                    last_cmd_ns,
+                    10.0 if result.interrupted else _CATCH_UP_S,
+                )
+            grace_end = time.monotonic() + _GRACE_S
+            while time.monotonic() < grace_end:
+                executor.spin_once(timeout_sec=0.02)
+        finally:
+            end = time.monotonic()
+            result.wall_time_s = (end - first_sample_wall[0]) if first_sample_wall[0] else 0.0
+            # Realtime: the run's own length (the plant's 1 kHz from the start request to the stop), not the
+            # wait for a recorder that fell behind (`catch_up_s`; up to a minute for 4 processes here).
+            run_end = end if loop_end is None else loop_end
+            run_wall = (run_end - first_sample_wall[0]) if first_sample_wall[0] else 0.0
+            result.sim_time_s = max(last_cmd_ns[0], 0) / 1e9 if mode == "lockstep" else run_wall
+            result.exit_codes = launcher.stop()
+            # Messages still queued after the nodes stopped belong to the run too.
+            drain_end = time.monotonic() + 0.2
+            while time.monotonic() < drain_end:
+                executor.spin_once(timeout_sec=0.02)
+            other_runs.sweep()
+            result.foreign_run_writers = other_runs.report()
+            result.foreign_messages = _merge_counts(guard.counters.foreign, *matched.foreign.values())
+            if recorder is not None:
+                result.foreign_messages = _merge_counts(result.foreign_messages, recorder.foreign)
+            executor.remove_node(watch)
+            if recorder is not None:
+                executor.remove_node(recorder.node)
+                result.messages = recorder.close().written
+                recorder.destroy()
+            else:
+                result.messages = _bag_message_count(bag_dir)
+                _composed_times(bag_dir, result)
+            watch.destroy_node()
+            executor.shutdown()
+            rclpy.try_shutdown(context=ctx)
+            result.logs = {n: p.log_tail() for n, p in launcher.processes.items()}
         if result.dead_node is not None and result.dead_node not in killed:
             rc = result.exit_codes.get(result.dead_node)
             print(
@@ -416,6 +440,62 @@ def _required_subscribers() -> dict[str, int]:
         topics.FAULT_ESTIMATE: 2,  # ftc_switch, recorder
         topics.FEEDBACK: 2,  # controller, recorder
     }
+
+
+class _OtherRunWriters:
+    """Writers of another run on the ring topics: the expected node name (`sources.*`), but a GUID naming a
+    process this run did not start (graph/identity.py). Polled on the runner's node, one ring topic per tick
+    (a graph query each), and once more over every topic at the end (`sweep`)."""
+
+    PERIOD_S = 0.05
+
+    def __init__(self, node: Any, membership: RunMembership, values: Mapping[str, Any]) -> None:
+        from eha_common.sources import RING_SOURCES, expected_sources
+
+        self._node = node
+        self._membership = membership
+        self._expected = expected_sources(values, RING_SOURCES)
+        self._topics = tuple(self._expected)
+        self._next = 0
+        self.seen: dict[str, dict[str, str]] = {}  # topic -> GID hex -> description
+        self._timer = node.create_timer(self.PERIOD_S, self._tick)
+
+    def _tick(self) -> None:
+        self._check(self._topics[self._next % len(self._topics)])
+        self._next += 1
+
+    def sweep(self) -> None:
+        for topic in self._topics:
+            self._check(topic)
+
+    def _check(self, topic: str) -> None:
+        from eha_bringup.graph.identity import gid_bytes, writer_pid16
+
+        expected = self._expected[topic]
+        for info in self._node.get_publishers_info_by_topic(topic):
+            fqn = (
+                (info.node_namespace.rstrip("/") + "/" + info.node_name)
+                if info.node_namespace != "/"
+                else ("/" + info.node_name)
+            )
+            if fqn != expected or self._membership.owns(info.endpoint_gid) is not False:
+                continue
+            gid = gid_bytes(info.endpoint_gid).hex()
+            if gid in self.seen.get(topic, {}):
+                continue
+            pid16 = writer_pid16(info.endpoint_gid)
+            what = f"{fqn} (writer #{gid}, process id ending 0x{pid16:04x}: not one of this run's processes)"
+            self.seen.setdefault(topic, {})[gid] = what
+            print(
+                f"eha run: another run's writer publishes {topic}: {what}; this run fails and its recorder does "
+                "not write that writer's samples. Another eha graph is live on this domain: stop it, or give each "
+                "graph a domain of its own (--domain-id N)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def report(self) -> dict[str, list[str]]:
+        return {t: sorted(w.values()) for t, w in sorted(self.seen.items())}
 
 
 class _MatchedReports:
@@ -471,6 +551,7 @@ def _start_when_recording(
     stop: Any,
     result: GraphRunResult,
     matched: _MatchedReports,
+    other_runs: _OtherRunWriters | None = None,
 ) -> None:
     """Wait until every node's subscriptions are discovered, the recorder listens to every expected topic and
     has matched its publishers, and every node's writers report their readers matched (the recorder's among
@@ -484,6 +565,8 @@ def _start_when_recording(
     ready_since: float | None = None
     while time.monotonic() < deadline and not stop.is_set() and not launcher.dead():
         executor.spin_once(timeout_sec=0.02)
+        if other_runs is not None and other_runs.seen:
+            return  # the run fails (GraphRunResult.foreign_run_writers): no sample 0
         ready = (
             want <= set(recorder.topics)
             and client.service_is_ready()
@@ -504,7 +587,7 @@ def _start_when_recording(
     missing = sorted(want - set(recorder.topics))
     short = {t: (node.count_subscribers(t), n) for t, n in needed.items() if node.count_subscribers(t) < n}
     unmatched = sorted(t for t in want if t in recorder.topics and recorder.matched_publishers(t) < 1)
-    if not stop.is_set() and not launcher.dead():
+    if not stop.is_set() and not launcher.dead() and not (other_runs is not None and other_runs.seen):
         result.stalled = True
         print(
             f"eha run: graph not up within {_START_TIMEOUT_S:.0f} s; topics not recorded: {missing}; "

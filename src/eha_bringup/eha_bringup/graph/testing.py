@@ -40,9 +40,21 @@ def ros_env() -> dict[str, str]:
 class Proc:
     """A subprocess whose stdout / stderr lines are collected by background threads."""
 
-    def __init__(self, args: list[str], env: dict[str, str], cwd: Path | None = None) -> None:
+    def __init__(
+        self, args: list[str], env: dict[str, str], cwd: Path | None = None, new_session: bool = False
+    ) -> None:
         self.args = args
-        self.p = subprocess.Popen(args, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # new_session: its own process group, so `ctrl_c()` reaches it (and its children in the group) as a
+        # terminal's Ctrl-C would, not the test's process.
+        self.p = subprocess.Popen(
+            args,
+            env=env,
+            cwd=cwd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=new_session,
+        )
         self.out: list[str] = []
         self.err: list[str] = []
         self._threads = [
@@ -79,6 +91,13 @@ class Proc:
             t.join(timeout=5.0)
         return rc
 
+    def ctrl_c(self, timeout: float = 60.0) -> int:
+        """SIGINT to the process group (as a terminal's Ctrl-C: the process and the children that stayed in its
+        group; needs `new_session`), then wait for the exit code."""
+        if self.p.poll() is None:
+            os.killpg(self.p.pid, signal.SIGINT)
+        return self.wait(timeout)
+
     def wait(self, timeout: float = 60.0) -> int:
         rc = self.p.wait(timeout=timeout)
         for t in self._threads:
@@ -94,8 +113,8 @@ class Proc:
             self.p.wait(timeout=10.0)
 
 
-def eha(*args: str, env: dict[str, str], cwd: Path | None = None) -> Proc:
-    return Proc([sys.executable, "-m", "eha_bringup.cli", *args], env, cwd)
+def eha(*args: str, env: dict[str, str], cwd: Path | None = None, new_session: bool = False) -> Proc:
+    return Proc([sys.executable, "-m", "eha_bringup.cli", *args], env, cwd, new_session)
 
 
 def talker(*args: str, env: dict[str, str]) -> Proc:

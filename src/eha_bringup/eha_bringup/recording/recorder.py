@@ -48,7 +48,7 @@ from eha_bringup.bag.qos import RECORDING_DEPTH, matching_qos, to_rosbags_qos
 from eha_bringup.bag.writer_process import WriterProcess
 from eha_bringup.errors import BagExistsError, CommandError, RecorderError
 from eha_common import wire
-from eha_common.input_guard import InputGuard
+from eha_common.input_guard import InputGuard, split_tag
 from eha_common.sources import RING_SOURCES
 
 EHA_PREFIX = "/eha/"
@@ -147,6 +147,10 @@ class BagRecorder:
     sources : `sources.*` values (eha_common.sources) when the recorder belongs to a known graph (`eha run`):
         samples of other publishers on ring topics are then not recorded, only counted (`foreign`);
         None (`eha record`): everything on the selected topics is recorded
+    membership : the run's processes (eha_bringup.graph.identity.RunMembership, `eha run`): a sample of a tagged
+        ring topic (JointState, FluidPressure) is written only when its writer tag is a GID of one of them; an
+        untagged sample, or one of another process (another run on the same domain), is not written and is
+        counted in `not_of_run` (with `sources`; the runner fails such a run)
     """
 
     def __init__(
@@ -164,8 +168,11 @@ class BagRecorder:
         local_topics: Mapping[str, tuple[str, QoSProfile]] | None = None,
         writer_process: bool = False,
         sources: Mapping[str, Any] | None = None,
+        membership: Any = None,
     ) -> None:
         self.path = Path(output)
+        self._membership = membership
+        self.not_of_run: dict[str, int] = {}  # topic -> samples not written: no writer of this run
         if self.path.exists():
             raise BagExistsError(
                 f"output bag directory '{self.path}' exists already; choose another name with -o "
@@ -223,8 +230,12 @@ class BagRecorder:
     # ---- state ------------------------------------------------------------------------------
     @property
     def foreign(self) -> dict[str, int]:
-        """Samples of foreign publishers not recorded, by topic (pinned recorders only)."""
-        return dict(self._guard.counters.foreign) if self._guard is not None else {}
+        """Samples of foreign publishers not recorded, by topic (pinned recorders only): those the input guard
+        dropped plus those of no writer of the run (`not_of_run`)."""
+        out = dict(self._guard.counters.foreign) if self._guard is not None else {}
+        for topic, n in self.not_of_run.items():
+            out[topic] = out.get(topic, 0) + n
+        return out
 
     @property
     def received(self) -> int:
@@ -361,8 +372,16 @@ class BagRecorder:
         # Only header-first types carry the writer tag (std_msgs Bool / String cannot be attributed: recorded).
         tagged = rec.msgtype in ("sensor_msgs/msg/JointState", "sensor_msgs/msg/FluidPressure")
         admit = self._guard.raw_filter(rec.topic) if self._guard is not None and tagged else None
+        owns = self._membership.owns if self._membership is not None and admit is not None else None
+        not_of_run = self.not_of_run
+        topic = rec.topic
 
         def on_message(data: bytes) -> None:
+            if owns is not None:
+                tag = raw_writer_tag(data)
+                if tag is None or owns(tag) is False:  # untagged, or a writer of another process: not this run's
+                    not_of_run[topic] = not_of_run.get(topic, 0) + 1
+                    return
             if admit is not None and not admit(data):
                 return  # a foreign publisher's sample: counted by the guard, not recorded
             stamp = clock.now().nanoseconds if sim else time.time_ns()
@@ -482,6 +501,15 @@ LOCAL_ENCODERS: dict[str, Callable[[Any], bytes]] = {
     cdr.CLOCK: wire.encode_clock,
     cdr.BOOL: wire.encode_bool,
 }
+
+
+def raw_writer_tag(data: bytes) -> str | None:
+    """The eha writer tag (32 hex digits) of a serialized header-first message (CDR: 4 bytes encapsulation,
+    int32 sec, uint32 nanosec, uint32 length with the NUL, frame_id), or None when it has none."""
+    if len(data) < 16:
+        return None
+    n = int.from_bytes(data[12:16], "little" if data[1:2] == b"\x01" else "big")
+    return split_tag(data[16 : 16 + max(n - 1, 0)].decode("utf-8", "replace"))[1]
 
 
 def drain(spin_once: Callable[[float], None], recorder: BagRecorder, max_s: float = 1.0) -> int:

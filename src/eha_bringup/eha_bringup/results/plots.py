@@ -21,6 +21,32 @@ class LabelledRun:
     kappa: float | None = None
 
 
+def overlay_labels(variants: Sequence[str], names: Sequence[str]) -> list[str]:
+    """Legend labels of runs overlaid in one figure, one per run, all distinct.
+
+    A run's label is its variant; a run without one (a by-hand bag: no scenario metadata) is labelled by its
+    bag name, and where a variant repeats (two runs of `ftc_on`) each such run is `variant (bag name)`.
+    """
+    if len(variants) != len(names):
+        raise ValueError(f"{len(variants)} variants for {len(names)} bag names")
+    counts: dict[str, int] = {}
+    for v in variants:
+        counts[v] = counts.get(v, 0) + 1
+    labels = [n if not v else (f"{v} ({n})" if counts[v] > 1 else v) for v, n in zip(variants, names, strict=True)]
+    seen: dict[str, int] = {}
+    out = []
+    for label in labels:  # two bags of one name (different folders): number them
+        seen[label] = seen.get(label, 0) + 1
+        out.append(label if labels.count(label) == 1 else f"{label} #{seen[label]}")
+    return out
+
+
+def overlay_title(scenario: str, labels: Sequence[str]) -> str:
+    """Figure title: `scenario: label, label`; without a scenario (by-hand bags) the labels (bag names) alone."""
+    joined = ", ".join(labels)
+    return f"{scenario}: {joined}" if scenario else joined
+
+
 def _plt():  # type: ignore[no-untyped-def]
     import matplotlib
 

@@ -19,7 +19,7 @@ import yaml
 
 from eha_bringup.bag import cdr
 from eha_bringup.bag.reader import BagDataError, open_bag
-from eha_bringup.results.plots import LabelledRun, plot_comparison, plot_kappa_sweep
+from eha_bringup.results.plots import LabelledRun, overlay_labels, overlay_title, plot_comparison, plot_kappa_sweep
 from eha_bringup.scenario.metrics import RunMetrics, RunSeries, compute_metrics, fault_windows_from_params
 from eha_common import topics
 
@@ -196,7 +196,7 @@ def metrics_of(record: RunRecord) -> RunMetrics:
 
 
 def _title(records: Sequence[RunRecord]) -> str:
-    return f"{records[0].scenario}: " + ", ".join(r.variant or r.name for r in records)
+    return overlay_title(records[0].scenario, overlay_labels([r.variant for r in records], [r.name for r in records]))
 
 
 def report(bags: Iterable[Path], out_dir: Path | None = None) -> dict[str, Any]:
@@ -223,7 +223,8 @@ def report(bags: Iterable[Path], out_dir: Path | None = None) -> dict[str, Any]:
         by_scenario.setdefault(rec.scenario or rec.name, []).append(rec)
     figures = {}
     for scen, recs in by_scenario.items():
-        labelled = [LabelledRun(r.variant or r.name, r.series, r.kappa) for r in recs]
+        labels = overlay_labels([r.variant for r in recs], [r.name for r in recs])
+        labelled = [LabelledRun(label, r.series, r.kappa) for label, r in zip(labels, recs, strict=True)]
         sweep = len({r.kappa for r in recs}) > 1
         path = out_dir / f"{scen}.png"
         (plot_kappa_sweep if sweep else plot_comparison)(labelled, _title(recs), path)
@@ -234,10 +235,54 @@ def report(bags: Iterable[Path], out_dir: Path | None = None) -> dict[str, Any]:
 
 
 def report_runs(bags: Sequence[Path], run_rows: Sequence[Mapping[str, Any]] | None = None) -> dict[str, Any]:
-    """Report after `eha run`: prints where the files are."""
+    """Report after `eha run`: `<bags dir>/report/` covers every run in that directory, not only this call's.
+
+    The figure of each scenario this call ran overlays every closed run bag of that scenario in the directory
+    (earlier calls' too, e.g. another `--tag`); `summary.json` keeps the earlier runs' entries (of bags still
+    there) and adds this call's; each run's `<run>.metrics.json` is its own file. Prints where the files are.
+    """
     good = [b for b in bags if (b / "metadata.yaml").is_file()]
     if not good:
         return {}
-    summary = report(good)
-    print(f"report: {Path(next(iter(summary['figures'].values()))).parent}", flush=True)
-    return summary
+    root = good[0].parent
+    out_dir = root / "report"
+    scenarios = {_custom_data(b).get("eha.scenario", "") for b in good}
+    mine = {b.resolve() for b in good}
+    siblings = sorted(
+        d
+        for d in root.iterdir()
+        if d.is_dir()
+        and d.resolve() not in mine
+        and (d / "metadata.yaml").is_file()
+        and _custom_data(d).get("eha.scenario", "") in scenarios - {""}
+    )
+    prior = _summary_of(out_dir / "summary.json")
+    try:
+        summary = report([*good, *siblings], out_dir)
+    except BagDataError as exc:  # an earlier bag that cannot be read: this call's runs still get their report
+        if siblings:
+            print(f"report: earlier bags in {root} left out of the figures ({exc})", flush=True)
+        try:
+            summary = report(good, out_dir)
+        except BagDataError as exc2:  # a bag of this call without a run in it (stopped before the first sample)
+            print(f"report: none written: {exc2}", flush=True)
+            return {}
+    runs = {n: m for n, m in prior.get("runs", {}).items() if (root / n / "metadata.yaml").is_file()}
+    runs.update(summary["runs"])
+    figures = {s: f for s, f in prior.get("figures", {}).items() if Path(f).is_file()}
+    figures.update(summary["figures"])
+    merged = {"runs": dict(sorted(runs.items())), "figures": dict(sorted(figures.items()))}
+    (out_dir / "summary.json").write_text(json.dumps(merged, indent=2))
+    earlier = len(merged["runs"]) - len(good)
+    more = f" (with {earlier} earlier run(s) in {root})" if earlier > 0 else ""
+    print(f"report: {out_dir}{more}", flush=True)
+    return merged
+
+
+def _summary_of(path: Path) -> dict[str, Any]:
+    """An earlier report's summary.json ({} when there is none or it is unreadable: it is rebuilt)."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return doc if isinstance(doc, dict) else {}

@@ -22,6 +22,7 @@ overrides for N, then command-line overrides. Nested keys flatten to dotted name
 from __future__ import annotations
 
 import copy
+import functools
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -31,10 +32,12 @@ from typing import Any
 import yaml
 
 from eha_bringup.errors import CommandError
+from eha_bringup.scenario.param_check import check_layers
 from eha_common.errors import ConfigFileError
+from eha_common.param_names import EHA_NODES, Origin, Overrides, check_node_name, did_you_mean
 from eha_common.schema import _flatten, _Loader, config_dir, default_params
 
-NODES: tuple[str, ...] = ("plant_sim", "observer", "ftc_switch", "controller")
+NODES: tuple[str, ...] = EHA_NODES
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
@@ -57,21 +60,45 @@ class Scenario:
         return self.name if variant == "default" else f"{self.name}__{variant}"
 
     def node_params(self, variant: str, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, dict]:
-        """Full flat parameter mapping of every node for `variant` (defaults + scenario + variant + overrides)."""
+        """Full flat parameter mapping of every node for `variant` (defaults + scenario + variant + overrides).
+
+        Overrides (`-p`, a params file: eha_common.param_names.Overrides remembers where each came from) are
+        checked: an unknown node or parameter name, a stray fault key or a bad value is a ParameterError
+        naming the item or file it came from, with a did-you-mean.
+        """
         if variant != "default" and variant not in self.variants:
             raise CommandError(
                 f"scenario '{self.name}' has no variant '{variant}'; variants: {', '.join(self.variant_names())}"
             )
+        if overrides:
+            for node in overrides:
+                check_node_name(node, NODES, f"override '{node}'")
         out: dict[str, dict] = {}
         for node in NODES:
-            values = dict(default_params(node))
-            if node == "plant_sim":
-                values["seed"] = self.seed  # scenario seed, unless a section below sets plant_sim.seed
-            values.update(self.sections.get(node, {}))
-            values.update(self.variants.get(variant, {}).get(node, {}))
-            values.update((overrides or {}).get(node, {}))
+            layers = self.layers(node, variant, overrides)
+            if overrides:  # names (with did-you-mean), fault keys and values, each error naming its layer
+                check_layers(node, layers, validate=True)
+            values: dict[str, Any] = {}
+            for layer, _origin in layers:
+                values.update(layer)
             out[node] = values
         return out
+
+    def layers(
+        self, node: str, variant: str, overrides: Mapping[str, Mapping[str, Any]] | None = None
+    ) -> list[tuple[Mapping[str, Any], Origin]]:
+        """The parameter layers of `node` in `variant`, lowest first, each with where it came from."""
+        layers: list[tuple[Mapping[str, Any], Origin]] = [(default_params(node), str(config_dir() / f"{node}.yaml"))]
+        if node == "plant_sim":  # scenario seed, unless a section below sets plant_sim.seed
+            layers.append(({"seed": self.seed}, f"scenario file {self.path}, 'scenario.seed'"))
+        layers.append((self.sections.get(node, {}), f"scenario file {self.path}, section '{node}'"))
+        layers.append((self.variants.get(variant, {}).get(node, {}), f"scenario file {self.path}, variant '{variant}'"))
+        given = (overrides or {}).get(node, {})
+        if isinstance(overrides, Overrides):
+            layers.append((given, functools.partial(overrides.origin, node)))
+        else:
+            layers.append((given, lambda name: f"override '{node}.{name}'"))
+        return layers
 
 
 def scenarios_dir() -> Path:
@@ -117,7 +144,10 @@ def load_scenario(name_or_path: str) -> Scenario:
     meta = doc["scenario"]
     unknown_top = [k for k in doc if k != "scenario" and k not in NODES]
     if unknown_top:
-        raise ConfigFileError(f"scenario file {path}: unknown section(s) {unknown_top}; nodes are {list(NODES)}")
+        raise ConfigFileError(
+            f"scenario file {path}: unknown section(s) {unknown_top}{did_you_mean(str(unknown_top[0]), NODES)}; "
+            f"nodes are {list(NODES)}"
+        )
     allowed_meta = {"description", "duration", "seed", "variants"}
     bad_meta = sorted(set(meta) - allowed_meta)
     if bad_meta:
@@ -149,13 +179,14 @@ def load_scenario(name_or_path: str) -> Scenario:
         for node, ov in vdef.items():
             if node not in NODES or not isinstance(ov, Mapping):
                 raise ConfigFileError(
-                    f"scenario file {path}: variant '{vname}': '{node}' is not a node section; nodes are {list(NODES)}"
+                    f"scenario file {path}: variant '{vname}': '{node}' is not a node section"
+                    f"{did_you_mean(str(node), NODES)}; nodes are {list(NODES)}"
                 )
             flat = {}
             _flatten("", ov, flat)
             per_node[str(node)] = flat
         variants[str(vname)] = per_node
-    return Scenario(
+    scenario = Scenario(
         name=path.stem,
         path=path,
         description=str(meta.get("description", "")),
@@ -164,6 +195,10 @@ def load_scenario(name_or_path: str) -> Scenario:
         sections=sections,
         variants=variants,
     )
+    for variant in scenario.variant_names():  # a misspelt name in a section or variant fails here, by name
+        for node in NODES:
+            check_layers(node, scenario.layers(node, variant))
+    return scenario
 
 
 def _nest(flat: Mapping[str, Any]) -> dict[str, Any]:
@@ -203,9 +238,8 @@ def graph_params(
     """Every node's parameters for a graph run: scenario layers + clock mode + the plant's stop time."""
     params = scenario.node_params(variant, overrides)
     for node in NODES:
-        for key in ("clock_mode", "sync"):  # the switch calls its lockstep/realtime matching "sync"
-            if key in params[node]:
-                params[node][key] = mode
+        if "clock_mode" in params[node]:  # every node's clock setting has this one name
+            params[node]["clock_mode"] = mode
     params["plant_sim"]["stop_time"] = float(duration)
     params["plant_sim"]["start_mode"] = "on_request"  # started once the recorder listens to every topic
     return params

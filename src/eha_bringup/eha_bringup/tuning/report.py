@@ -167,6 +167,32 @@ def format_table(result: TuneResult, max_rows: int = 40) -> str:
     return "\n".join(lines)
 
 
+def replay_starts(result: TuneResult, name: str) -> list[dict[str, Any]]:
+    """How each segment of recording `name`'s replay started (tuning.sweep.segment_start), for tune.json."""
+    rep = next(iter(result.replays.values()))[name]
+    return [
+        {
+            "t_s": st.t,
+            "stamp_s": st.stamp_ns * 1e-9,
+            "rule": st.rule,
+            "position_m": _num(st.position) if st.rule == "recording" else None,
+        }
+        for st in rep.starts
+    ]
+
+
+def replay_start_lines(result: TuneResult) -> list[str]:
+    """One line per segment whose replay started from the recording itself (the others: the configured start)."""
+    return [
+        f"replay start: {name}: from the recording at t = {st.t:.3f} s (stamp {st.stamp_ns * 1e-9:.3f} s, not the "
+        f"plant's start): position = the first usable reading {st.position * 1e3:.1f} mm, pressures from their "
+        "readings, velocity 0; assumes the sensor is healthy there (docs/tuning.md, --initial)"
+        for name, rep in next(iter(result.replays.values())).items()
+        for st in rep.starts
+        if st.rule == "recording"
+    ]
+
+
 def format_summary(result: TuneResult) -> str:
     """Evidence, recommendation and caveats in words."""
     out: list[str] = []
@@ -200,6 +226,7 @@ def format_summary(result: TuneResult) -> str:
             f"replay check: {name}: offline d^s differs from the recorded /eha/observer/sensor_fault from "
             f"t = {chk.first_diff_t:.3f} s on (max |diff| {chk.max_abs_diff:.3g} m over {chk.samples} samples); {why}"
         )
+    out.extend(replay_start_lines(result))
     out.extend(f"observer: {f}" for f in result.failures)
     rec = result.recommendation
     s = result.best
@@ -320,6 +347,7 @@ def write_outputs(
                     "first_difference_s": result.replay_checks[rec.name].first_diff_t,
                     "missing_in_recording_there": list(result.replay_checks[rec.name].missing_at_first),
                 },
+                "replay_start": replay_starts(result, rec.name),
                 "issues": list(rec.issues),
                 "notes": list(rec.notes),
             }

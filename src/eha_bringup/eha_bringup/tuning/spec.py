@@ -12,6 +12,7 @@ YAML (every key optional; command-line options override it; unknown keys are rej
     target_rate: 1.0                               # false alarms per hour
     settle: 0.5                                    # s after a fault ends that are not fault-free evidence
     merge_gap: 0.1                                 # s: faults closer than this are one fault
+    initial: auto                                  # replay start: auto | config | recording (sweep.segment_start)
     params_file: config/observer.yaml              # observer parameters (ROS params file)
     params: {calibration_time: 1.0}                # observer parameter overrides
     labels:                                        # per bag (directory name): user windows, s since its
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from eha_bringup.tuning.sweep import LabelSpec, TuningError, Window
+from eha_bringup.tuning.sweep import INITIAL_RULES, LabelSpec, TuningError, Window
 
 YAML_KEYS = (
     "bags",
@@ -44,6 +45,7 @@ YAML_KEYS = (
     "target_rate",
     "settle",
     "merge_gap",
+    "initial",
     "params_file",
     "params",
     "labels",
@@ -162,6 +164,7 @@ class TuneSpec:
     target_rate: float | None = None
     settle: float | None = None
     merge_gap: float | None = None
+    initial: str | None = None
     params_file: str | None = None
     params: dict[str, Any] = field(default_factory=dict)
     labels: dict[str, LabelSpec] = field(default_factory=dict)
@@ -202,6 +205,10 @@ def load_yaml(path: str | Path) -> TuneSpec:
         for key in ("margin", "target_rate", "settle", "merge_gap"):
             if key in doc and doc[key] is not None:
                 setattr(spec, key, _float(doc[key], key))
+        if "initial" in doc:
+            if doc["initial"] not in INITIAL_RULES:
+                raise TuningError(f"'initial' must be one of {', '.join(INITIAL_RULES)}; got {doc['initial']!r}")
+            spec.initial = str(doc["initial"])
         if "params_file" in doc:
             spec.params_file = str(doc["params_file"])
         if "params" in doc:

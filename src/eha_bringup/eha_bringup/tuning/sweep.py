@@ -4,9 +4,10 @@ The seed chose kappa by trial and error on the rig (Section 5.1.3): run without 
 under 0.03 m, set kappa = 0.03 m. This module does the same from recordings, with numbers:
 
 1. Replay (`replay`): the EKBUIO core (eha_observer.ekbuio) over a recording's samples and commands, in
-   the order the observer node processes them (initialise at the first usable position sample of each
-   segment, predict with the command of k-1 after the plant's command guard, update with the samples of
-   k; a failure resets and re-initialises from the same sample, eha_observer.supervisor). Same code, same
+   the order the observer node processes them (initialise each segment from the recording itself
+   (`segment_start`: the configured start-up only where the recording starts at the plant's start),
+   predict with the command of k-1 after the plant's command guard, update with the samples of k; a
+   failure resets and re-initialises from the same sample, eha_observer.supervisor). Same code, same
    float64 inputs: the node driven by `eha play` of the bag gives the same d^s. Only a change of Q_c^a or
    R_k (q_scale, r_scale) needs a new replay.
 2. Labels (`label_recording`): fault episodes and fault-free samples, from the ground truth
@@ -74,6 +75,18 @@ class TuningError(EhaError):
 
 
 @dataclass(frozen=True)
+class StreamStart:
+    """Where a segment's replay initialised: sample k (t s since the recording's first sample, its stamp) and
+    how (`segment_start`: 'config' or 'recording'); position = the reading x_p started from (recording)."""
+
+    k: int
+    rule: str
+    t: float
+    stamp_ns: int
+    position: float
+
+
+@dataclass(frozen=True)
 class Replay:
     """One observer pass over a recording; arrays (n,) aligned with the recording.
 
@@ -87,6 +100,7 @@ class Replay:
     calibrating: BoolArray
     streams: tuple[tuple[int, int], ...]
     failures: tuple[str, ...] = ()
+    starts: tuple[StreamStart, ...] = ()  # per segment: where and how the observer started
 
     @property
     def evaluable(self) -> BoolArray:
@@ -135,17 +149,48 @@ def _trace_weights(obs: Ekbuio) -> FloatArray:
     return np.array([obs.normalized_trace(np.diag(np.eye(6)[i])) for i in range(6)])
 
 
+INITIAL_RULES = ("auto", "config", "recording")
+"""How a replay initialises each segment (`segment_start`; `eha tune --initial`)."""
+
+
+def segment_start(rec: Recording, start: int, rule: str = "auto") -> str:
+    """'config' or 'recording': how the observer starts the segment beginning at sample `start`.
+
+    config     the observer's configured start-up (`initial.position_source`: the known rest position
+               `initial.position` as a prior, or the first reading), as the live node starts with the plant;
+    recording  from the recording itself: x_p = the first usable position *reading* (the sensor, what a rig
+               has; never the truth topic), the pressures from their readings, v = 0 with std
+               `initial.velocity_std` (the pressures' dynamics pin the velocity within a few samples),
+               d^s = 0; the start-up calibration then runs from there. It assumes the first samples are
+               healthy: a fault already present then is absorbed into the position (an additive offset is
+               a piston that started elsewhere); for a recording known to start at the rest position,
+               `config` (the prior) makes such a fault detectable.
+    auto       config where the segment starts at the plant's start, i.e. its first sample is stamped 0
+               (lockstep sim time starts at 0 with the piston at rest: an `eha run` bag, bit for bit the
+               live observer's start); recording otherwise (a recording started on a running graph is in
+               mid-motion; wall-clock stamps never tell where the piston was). The observer node applies the
+               same stamp-0 rule to a stream restart (observer_node `mid_run`).
+    """
+    if rule not in INITIAL_RULES:
+        raise TuningError(f"initial-state rule must be one of {', '.join(INITIAL_RULES)}; got {rule!r}")
+    if rule != "auto":
+        return rule
+    return "config" if int(rec.stamp_ns[start]) == 0 else "recording"
+
+
 def replay(
     rec: Recording,
     config: ObserverConfig,
     plant: PlantParams,
     progress: Callable[[int], None] | None = None,
     command_policy: str = "clamp",
+    initial: str = "auto",
 ) -> Replay:
     """Run the observer core over `rec` as the observer node does (module docstring, step 1).
 
-    Per segment (a stream the node sees without a restart): initialise at the first sample whose position
-    reading is usable, then the compiled batch `Ekbuio.run` chunk by chunk. A chunk that fails, or whose
+    Per segment (a stream the node sees without a restart): initialise as `segment_start(rec, seg.start,
+    initial)` says, at the first sample where that succeeds (from the recording: the first whose position
+    reading is usable), then the compiled batch `Ekbuio.run` chunk by chunk. A chunk that fails, or whose
     covariance the node's `step` would reject as diverged, is redone sample by sample with the node's rule
     (eha_observer.supervisor): on an ObserverError the filter and the detector reset and re-initialise from
     the same sample's measurements (a new stream). Commands pass the plant's guard (`guarded_u_prev`).
@@ -157,6 +202,7 @@ def replay(
     calibrating = np.zeros(n, dtype=np.bool_)
     streams: list[tuple[int, int]] = []
     failures: list[str] = []
+    starts: list[StreamStart] = []
     u_prev = guarded_u_prev(rec, plant.command_limit, command_policy)
     y, valid = rec.y, rec.valid
 
@@ -165,6 +211,9 @@ def replay(
 
     for seg in rec.segments:
         obs = Ekbuio(config, plant)
+        rule = segment_start(rec, seg.start, initial)
+        if rule == "recording":
+            obs.reset(from_sensor=True)  # x_p from the first usable reading, not the configured rest position
         weights = _trace_weights(obs)
         start: int | None = None  # first sample of the current stream
         i = seg.start
@@ -173,6 +222,7 @@ def replay(
                 try:
                     put(i, obs.step(y[i], valid[i], float(u_prev[i])))
                     start = i
+                    starts.append(StreamStart(i, rule, float(rec.t[i]), int(rec.stamp_ns[i]), float(y[i, 0])))
                 except ObserverError:
                     pass  # no usable position on this sample: not processed (the node's init_skipped)
                 i += 1
@@ -219,7 +269,7 @@ def replay(
             i = j
         if start is not None:
             streams.append((start, seg.stop))
-    return Replay(d, pos, processed, calibrating, tuple(streams), tuple(failures))
+    return Replay(d, pos, processed, calibrating, tuple(streams), tuple(failures), tuple(starts))
 
 
 # ---- labels ----------------------------------------------------------------------------------------
@@ -823,6 +873,7 @@ def tune(
     progress: Callable[[int], None] | None = None,
     command_policy: str = "clamp",
     replays: dict[tuple[float, float], dict[str, Replay]] | None = None,
+    initial: str = "auto",
 ) -> TuneResult:
     """Replay every recording once per (q_scale, r_scale), sweep kappa x persistence, recommend (module docstring).
 
@@ -832,6 +883,7 @@ def tune(
     replays : d^s series computed before ((q_scale, r_scale) -> recording name -> Replay), e.g.
         `result.replays` of an earlier call with the same observer settings: a new kappa / persistence sweep
         over them runs no filter at all. Missing ones are replayed.
+    initial : how each replay starts ('auto' | 'config' | 'recording', `segment_start`).
     """
     grid = grid or Grid()
     options = options or Options()
@@ -851,7 +903,7 @@ def tune(
         cfg = scaled_config(config, q, r)
         have = given.get((q, r), {})
         replays[(q, r)] = {
-            rec.name: have[rec.name] if rec.name in have else replay(rec, cfg, plant, progress, command_policy)
+            rec.name: have[rec.name] if rec.name in have else replay(rec, cfg, plant, progress, command_policy, initial)
             for rec in recordings
         }
     base = replays[grid.noise_settings()[0]]

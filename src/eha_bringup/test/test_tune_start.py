@@ -1,0 +1,132 @@
+"""Where a replay starts (tuning.sweep.segment_start, docs/tuning.md "Replay") and where `eha tune` writes.
+
+A recording that starts in mid-motion is replayed from the recording itself (first position reading, pressure
+readings); one that starts at the plant's start (stamp 0) from the configured start-up, bit for bit as before
+and as the live observer. The graph-level check (`eha record` on a running graph, then `eha tune`) is
+test/test_tune_live_recording.py."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eha_bringup.bag.reader import Recording, Segment, read_recording
+from eha_bringup.bag.synthetic import write_closed_loop_bag
+from eha_bringup.cli import main
+from eha_bringup.commands.tune import bag_root
+from eha_bringup.tuning import sweep
+from eha_observer.config import ObserverConfig, load_plant_params
+from eha_plant_sim.faults import StepFault
+
+CUT = 3000  # samples: the mid-motion recording starts 3 s into the run
+
+
+@pytest.fixture(scope="module")
+def sine_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    bag = tmp_path_factory.mktemp("start") / "sine"
+    write_closed_loop_bag(
+        bag, duration=7.5, faults=[StepFault(name="a", start=6.5, end=7.0, value=0.1)], seed=3, observer_outputs=False
+    )
+    return bag
+
+
+def later_part(rec: Recording, start: int) -> Recording:
+    """`rec` from sample `start` on, as a recorder started then would have it (stamps kept: sim time)."""
+    fields = {}
+    for f in dataclasses.fields(rec):
+        v = getattr(rec, f.name)
+        fields[f.name] = v[start:].copy() if isinstance(v, np.ndarray) and v.shape[:1] == (rec.n,) else v
+    fields["t"] = fields["t"] - fields["t"][0]
+    fields["segments"] = (Segment(0, rec.n - start),)
+    fields["name"] = f"{rec.name}_late"
+    return dataclasses.replace(rec, **fields)
+
+
+def test_segment_start_rule(sine_bag: Path) -> None:
+    rec = read_recording(sine_bag, 1e-3)
+    late = later_part(rec, CUT)
+    assert sweep.segment_start(rec, 0) == "config"  # stamp 0: the plant's start
+    assert sweep.segment_start(late, 0) == "recording"  # stamp 3 s: mid-run
+    assert sweep.segment_start(late, 0, "config") == "config"
+    assert sweep.segment_start(rec, 0, "recording") == "recording"
+    with pytest.raises(sweep.TuningError, match="initial-state rule must be one of auto, config, recording"):
+        sweep.segment_start(rec, 0, "sensor")
+
+
+def test_mid_motion_recording_is_replayed_from_its_first_reading(sine_bag: Path) -> None:
+    rec = read_recording(sine_bag, 1e-3)
+    cfg = ObserverConfig.from_config()
+    plant = load_plant_params("", cfg.sample_period)
+    full = sweep.replay(rec, cfg, plant)
+    late = later_part(rec, CUT)
+    assert late.truth_position is not None and abs(late.truth_position[0] - 0.25) > 0.05  # far from rest
+    rep = sweep.replay(late, cfg, plant)
+    (st,) = rep.starts
+    assert (st.k, st.rule, st.stamp_ns, st.position) == (0, "recording", CUT * 1_000_000, late.y[0, 0])
+    assert rep.position[0] == late.y[0, 0]  # x_p = the sensor reading (not the truth, not 0.25 m)
+    # After the late replay's own start-up calibration (2 s), its d^s is the full replay's up to the
+    # calibration's averaging error (2 s of 15 mm noise: 0.34 mm std), and its position estimate is right.
+    after = late.t >= 2.0
+    no_fault = after & (late.t < 6.5 - CUT * 1e-3 - 0.05)  # before the fault (d^s decays for a while after it)
+    assert np.nanmax(np.abs(rep.d[after] - full.d[CUT:][after])) < 1.5e-3
+    assert np.nanmax(np.abs(rep.position[no_fault] - late.truth_position[no_fault])) < 1.5e-3
+    bound_late = np.nanmax(np.abs(rep.d[no_fault]))
+    bound_full_same = np.nanmax(np.abs(full.d[CUT:][no_fault]))
+    assert bound_late == pytest.approx(bound_full_same, abs=1.5e-3)
+    # The configured rest position instead (the old replay): the estimate starts ~0.1 m off and the
+    # calibration gate keeps it off; d^s carries the difference.
+    old = sweep.replay(late, cfg, plant, initial="config")
+    assert old.starts[0].rule == "config"
+    assert np.nanmax(np.abs(old.d[no_fault])) > 3 * bound_late
+
+
+def test_recording_from_the_plant_start_replays_as_before(sine_bag: Path) -> None:
+    rec = read_recording(sine_bag, 1e-3)
+    cfg = ObserverConfig.from_config()
+    plant = load_plant_params("", cfg.sample_period)
+    auto = sweep.replay(rec, cfg, plant)
+    config = sweep.replay(rec, cfg, plant, initial="config")
+    assert [s.rule for s in auto.starts] == ["config"]
+    assert np.array_equal(auto.d, config.d, equal_nan=True)
+    # Starting it from the recording instead gives the same d^s after the calibration, up to its averaging error.
+    own = sweep.replay(rec, cfg, plant, initial="recording")
+    after = rec.t >= 2.0
+    assert np.nanmax(np.abs(own.d[after] - auto.d[after])) < 1.5e-3
+
+
+def digest(paths: list[Path]) -> dict[str, str]:
+    return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
+
+
+def test_tune_a_bare_mcap_from_the_folder_holding_it(
+    sine_bag: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    work = tmp_path / "work"
+    work.mkdir()
+    (mcap,) = sine_bag.glob("*.mcap")
+    shutil.copy(mcap, work / "run.mcap")
+    before = digest([work / "run.mcap"])
+    monkeypatch.chdir(work)
+    assert main(["tune", "--no-progress", "--no-plot", "run.mcap"]) == 0  # default output: tuning/tune_<time>
+    out = capsys.readouterr().out
+    (made,) = (work / "tuning").iterdir()
+    assert json.loads((made / "tune.json").read_text())["recordings"][0]["name"] == "run"
+    assert f"wrote {Path('tuning') / made.name}/" in out
+    assert digest([work / "run.mcap"]) == before
+    assert bag_root(Path("run.mcap")) == (work / "run.mcap").resolve()
+    # A storage file of a rosbag2 bag directory belongs to that directory: no output inside it.
+    assert bag_root(mcap) == sine_bag.resolve()
+    assert main(["tune", "--no-progress", "--no-plot", str(mcap), "-o", str(sine_bag / "out")]) == 2
+    assert "lies inside the input bag" in capsys.readouterr().err
+    assert not (sine_bag / "out").exists()
+    # Without metadata.yaml (a recorder killed before writing it) the rosbag2 file name still tells.
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    shutil.copy(mcap, broken / "broken_0.mcap")
+    assert bag_root(broken / "broken_0.mcap") == broken.resolve()
