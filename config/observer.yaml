@@ -47,6 +47,22 @@ observer:
       variance_ratio: 0.25        #          variance of a frozen / attenuated output over the healthy one
       variance_threshold: 25.0    #          variance-collapse CUSUM threshold (log-likelihood ratio)
       dropout_samples: 20         # samples  no usable reading this long: the sensor is isolated
+    adaptation:                   # docs/observer.md "Model mismatch": online effective-parameter factors (Ljung 1979 RPEM)
+      enabled: false              #          estimate them and feed the observer's and the bank's model (off: see docs/observer.md)
+      bulk_modulus_std: 0.3       #          prior std of the effective bulk-modulus factor (0 = not estimated)
+      friction_std: 0.3           #          prior std of the friction factor (viscous, Coulomb, stiction)
+      load_std: 0.5               #          prior std of the external-load factor
+      valve_area_std: 0.0         #          valve-area factor: not estimated (+-10 % is within the residual tests)
+      random_walk: 3.0e-2         # 1/sqrt(s) drift of every factor: keeps P_theta from collapsing on one regime
+      perturbation: 1.0e-3        #          factor step of the directional derivatives
+      factor_min: 0.3             #          plausible range of a factor
+      factor_max: 3.0
+      innovation_scale: 1.0       #          innovation covariance multiplier in the factor update (coloured residuals)
+      uncertainty_floor: 0.0      #          factor std the residual normalisation keeps after convergence (model-error floor)
+      during_calibration: true    #          factors updated during the start-up calibration too (measured better on the sine)
+      inflate_residuals: false    #          add H P_theta H^T to the bank's residual variance (measured: worse, see docs)
+      min_speed: 0.005            # m/s      factors updated only in motion (at rest: stiction band, not identifiable)
+      freeze_ratio: 0.5           #          no adaptation while a bank statistic is above 0.5 of its threshold
     health:                       # docs/safety.md
       max_covariance_trace: 100.0 #          normalised trace of P above this (or non-finite): reset from the measurements
       input_timeout: 0.5          # s (wall) an input without messages this long is reported silent

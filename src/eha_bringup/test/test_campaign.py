@@ -276,7 +276,12 @@ def test_table_rows_order_and_nulls(tmp_path: Path) -> None:
     spec = load_spec(_spec(tmp_path))
     runs = plan(spec)[:4]
     nk, npers = len(spec.detector.kappas), len(spec.detector.persistence)
-    metrics = {c: None for c in METRIC_COLUMNS} | {"hit_end_stop": False, "own_detected": True, "own_false_alarms": 2}
+    metrics = {c: None for c in METRIC_COLUMNS} | {
+        "hit_end_stop": False,
+        "own_detected": True,
+        "own_false_alarms": 2,
+        "wrong_isolations": 0,
+    }
     recs = []
     for i in range(len(runs)):
         fa = [[100 * i + 10 * p + k for k in range(nk)] for p in range(npers)]
@@ -287,6 +292,7 @@ def test_table_rows_order_and_nulls(tmp_path: Path) -> None:
                 "has_fault": i > 0,
                 "detectable": i > 0,
                 "fault_free_s": 1.5,
+                "monitored_s": 2.0,
                 "bound_m": [0.01] * npers,
                 "metrics": metrics,
                 "sweep": {"false_alarms": fa, "flagged_ff": fa, "delay_s": delay},

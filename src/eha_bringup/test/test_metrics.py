@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from eha_bringup.scenario.metrics import RunSeries, compute_metrics, fault_onset, rising_edges
+from eha_bringup.scenario.metrics import RunSeries, compute_metrics, fault_onset, isolation_figures, rising_edges
 
 
 def series(n: int = 1000, dt: float = 0.01) -> dict[str, np.ndarray]:
@@ -101,3 +101,25 @@ def test_end_stop_in_a_fault_free_run_counts_after_the_transient() -> None:
     s["position"][250] = 0.5  # t = 2.5 s
     s["position"][260] = np.nan  # a lost truth sample is not a hit
     assert compute_metrics(RunSeries(**s)).hit_end_stop
+
+
+def test_isolation_figures_hand_values() -> None:
+    # 10 samples at 0.1 s; a p1 fault on [0.5, 0.8) s. Column order: position, p1, p_head, p_rod.
+    t = np.arange(10) * 0.1
+    iso = np.zeros((10, 4), dtype=bool)
+    iso[2:4, 2] = True  # p_head isolated at 0.2 s with no fault of its own: 1 wrong isolation
+    iso[7:, 1] = True  # p1 at 0.7 s, inside its fault: right, delay 0.7 - 0.5 = 0.2 s
+    fig = isolation_figures(t, iso, [("p1", 0.5, 0.8)], grace_s=0.0)
+    assert fig.isolated_sensor == "p_head" and fig.wrong_isolations == 1
+    assert fig.isolation_delay_s == pytest.approx(0.2, abs=1e-12)
+
+
+def test_a_sensor_isolated_before_its_fault_has_no_delay() -> None:
+    # p1 isolated at 0.3 s (wrongly: its fault starts at 0.5 s) and latched through the fault: 1 wrong isolation,
+    # and no isolation delay (not 0 s): the latch was set by something else, it detected nothing.
+    t = np.arange(10) * 0.1
+    iso = np.zeros((10, 4), dtype=bool)
+    iso[3:, 1] = True
+    fig = isolation_figures(t, iso, [("p1", 0.5, 0.8)], grace_s=0.0)
+    assert fig.isolated_sensor == "p1" and fig.wrong_isolations == 1
+    assert math.isnan(fig.isolation_delay_s)

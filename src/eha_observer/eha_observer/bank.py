@@ -11,11 +11,13 @@ One call per sample k (all members in one compiled loop, the same input as the m
 
     screen y_k; for each member i:
         X_{k|k-1}, P_{k|k-1} = predict(X_{k-1}, P_{k-1}, u_{k-1})                  (kernels.predict, eq 36)
-        z_{i,c} = (y_c - C_c X_{k|k-1}) / sqrt(C_c P_{k|k-1} C_c^T + R_c)          every usable row c, (m, 4)
+        z_{i,c} = (y_c - C_c X_{k|k-1}) / sqrt(C_c P_{k|k-1} C_c^T + R_c + mv_c)   every usable row c, (m, 4)
         X_k, P_k = update(X_{k|k-1}, P_{k|k-1}, y_k, usable & ~blind[i])           (kernels.update, eqs 37-38)
 
-z_{i,c} of a row the member does not use is its prediction of sensor c from the other sensors and the model
-(an output-estimation residual, unaffected by a fault of sensor c); z of a row it uses is its innovation.
+mv_c is the variance the remaining uncertainty of the online parameter estimate leaves in row c
+(eha_observer.adaptation: H P_theta H^T; 0 without adaptation). z_{i,c} of a row the member does not use
+is its prediction of sensor c from the other sensors and the model (an output-estimation residual,
+unaffected by a fault of sensor c); z of a row it uses is its innovation.
 Without a fault every z_{i,c} is N(0, 1) (the filter is consistent: docs/observer.md, NIS).
 
 Residual tests (Page's CUSUM, Basseville & Nikiforov 1993, sec 2.2), per member and pressure row, in
@@ -111,6 +113,7 @@ def bank_step(
     cal_gate: float,
     cal_jump: float,
     cal_drift: float,
+    mv: FloatArray,
     z: FloatArray,
     used: np.ndarray,
     status: IntArray,
@@ -120,9 +123,11 @@ def bank_step(
 
     Xb (m, 6) SI states, Psb (m, 6, 6) scaled covariances (kernels), blind (m, 4) rows each member ignores;
     the other inputs as kernels.step (the start-up calibration bounds included, so a member is the main
-    observer without its rows, calibration and all). Writes z (m, 4) the normalised prior residuals (NaN where
-    the row is unusable), used (4,) the usable rows of y_k and status (m,) the kernels status of each member
-    (a failed member keeps its state); bw is the caller's `bank_workspace()`, kept across steps.
+    observer without its rows, calibration and all); mv (4,) the model variance of each row (scaled units,
+    eha_observer.adaptation; zeros without adaptation), added to the residual's variance. Writes z (m, 4)
+    the normalised prior residuals (NaN where the row is unusable), used (4,) the usable rows of y_k and
+    status (m,) the kernels status of each member (a failed member keeps its state); bw is the caller's
+    `bank_workspace()`, kept across steps.
     """
     w, vecs, mats, reason, mask = bw
     m = Xb.shape[0]
@@ -145,7 +150,7 @@ def bank_step(
             if not used[c]:
                 continue
             r = y[c] / OUTPUT_SCALE[c]
-            s = rs[c]
+            s = rs[c] + mv[c]  # + the model variance the parameter uncertainty leaves (eha_observer.adaptation)
             for j in range(NXA):
                 r -= C[c, j] * Xp[j] / STATE_SCALE[j]
                 for t in range(NXA):

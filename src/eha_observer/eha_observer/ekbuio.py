@@ -455,6 +455,22 @@ class Ekbuio:
         """[x_min, x_max, p_min, p_max] (4,): the plausibility limits a sample is screened with (kernels.screen)."""
         return self._limits
 
+    def current_state(self) -> tuple[FloatArray, FloatArray]:
+        """X_{k|k} (6,) SI and P_{k|k} (6, 6) scaled, without copies: a step replaces both arrays (never
+        writes into them), so they stay the state of sample k (eha_observer.isolation, the online estimate)."""
+        return self._X, self._Ps
+
+    def make_parameters_writable(self) -> None:
+        """Give the observer its own writable copy of the parameter vector p (the same values): the online
+        parameter estimate (eha_observer.adaptation) rewrites its entries, which the bank shares."""
+        if not self._p.flags.writeable:
+            self._p = np.array(self._p, dtype=np.float64)
+
+    @property
+    def parameter_vector(self) -> FloatArray:
+        """The parameter vector p the kernels predict with (the plant model's, or the adapted one)."""
+        return self._p
+
     def scaled_state(self) -> tuple[FloatArray, FloatArray]:
         """Copies of X_{k|k} (6,) SI and P_{k|k} (6, 6) in the kernels' scaled units."""
         return self._X.copy(), self._Ps.copy()

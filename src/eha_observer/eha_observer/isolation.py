@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from eha_observer import bank
+from eha_observer import adaptation, bank
+from eha_observer.adaptation import AdaptationConfig, ParameterAdapter
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.errors import ObserverConfigError
 from eha_observer.supervisor import SupervisedObserver, SupervisedOutput
@@ -167,6 +168,9 @@ class SensorIsolator:
         self._workspace = bank.bank_workspace()  # scratch of the compiled bank step, reused every sample
         self._used = np.zeros(NY, dtype=np.bool_)  # the bank step's outputs, rewritten every sample
         self._status = np.zeros(m, dtype=np.int64)
+        # Model variance per row added to the residual variance (eha_observer.adaptation); the adapter's own
+        # array when an IsolatingObserver runs one, else zeros.
+        self.model_variance = np.zeros(NY)
         self._cusum_lambda = self._lambda_terms(self._config)
 
     @property
@@ -258,6 +262,7 @@ class SensorIsolator:
                     mode_for(voltage, hold),
                     est.calibrating,
                     *args,
+                    self.model_variance,
                     z,
                     used,
                     status,
@@ -351,16 +356,78 @@ def observer_usable(observer: Ekbuio, y: FloatArray, valid: BoolArray) -> BoolAr
     return used
 
 
-class IsolatingObserver:
-    """SupervisedObserver (EKBUIO + detector + failure handling) followed by the SensorIsolator, per sample.
+def make_adapter(config: AdaptationConfig, observer: Ekbuio) -> ParameterAdapter | None:
+    """The online parameter estimate of `observer` (eha_observer.adaptation), None when it is off."""
+    if not config.active:
+        return None
+    return ParameterAdapter(config, observer.params.to_array(), observer.config.sample_period)
 
-    The main observer gets the sample with the isolated pressure rows removed; the bank gets it whole.
+
+class IsolatingObserver:
+    """SupervisedObserver (EKBUIO + detector + failure handling), the online parameter estimate (optional,
+    eha_observer.adaptation) and the SensorIsolator, per sample.
+
+    The main observer gets the sample with the isolated pressure rows removed; the bank gets it whole. After
+    each regular step of the main observer the adapter updates the factors from that step (its pressure
+    innovations) and rewrites the parameter vector the main observer and the bank share, unless a bank
+    statistic of the previous sample was above `freeze_ratio` of its threshold; a (re-)initialisation of the
+    main observer resets its sensitivities.
     """
 
-    def __init__(self, supervised: SupervisedObserver, isolator: SensorIsolator) -> None:
+    def __init__(
+        self, supervised: SupervisedObserver, isolator: SensorIsolator, adapter: ParameterAdapter | None = None
+    ) -> None:
         self.supervised = supervised
         self.isolator = isolator
+        self.adapter = adapter
         self.last: IsolationOutput | None = None
+        if adapter is not None:
+            isolator.model_variance = adapter.model_variance  # the same array, updated in place
+            supervised.observer.make_parameters_writable()
+
+    def _adapt(
+        self,
+        k_before: int,
+        X_prev: FloatArray,
+        Ps_prev: FloatArray,
+        est: Estimate,
+        y: FloatArray,
+        valid: BoolArray,
+        voltage: float,
+        hold: bool,
+    ) -> None:
+        adapter = self.adapter
+        assert adapter is not None
+        if k_before < 0 or est.k != k_before + 1:
+            adaptation.reset_sensitivity(adapter.state)
+            return
+        freeze = False
+        if self.last is not None:
+            stat = self.last.statistic
+            ratio = adapter.config.freeze_ratio
+            freeze = bool(stat[Y_P1] >= ratio or stat[Y_PH] >= ratio or stat[Y_PR] >= ratio)
+        if freeze:
+            adapter.frozen += 1
+        else:
+            adapter.updates += 1
+        observer = self.supervised.observer
+        adaptation.adapt_step(
+            adapter.state,
+            freeze,
+            X_prev,
+            Ps_prev,
+            est.state,
+            est.innovation,
+            est.innovation_covariance,
+            est.used,
+            y,
+            valid,
+            float(voltage),
+            mode_for(voltage, hold),
+            est.calibrating,
+            *observer.bank_arguments(),
+            adapter.workspace,
+        )
 
     def process(
         self,
@@ -380,9 +447,15 @@ class IsolatingObserver:
         main_valid: npt.ArrayLike | None = valid
         if self.isolator.any_ignored:
             main_valid = va & ~self.isolator.ignored
+        observer = self.supervised.observer
+        k_before = observer.k if observer.initialized and not initialise else -1
+        X_prev, Ps_prev = observer.current_state()
         out = self.supervised.process(ya, main_valid, voltage, initialise, hold, from_sensor)
         if out.estimate is None:
             return out, None
+        if self.adapter is not None:
+            mv = va if main_valid is None else np.asarray(main_valid, dtype=np.bool_)
+            self._adapt(k_before, X_prev, Ps_prev, out.estimate, ya, mv, voltage, hold)
         kappa = self.supervised.detector.config.kappa
         iso = self.isolator.step(self.supervised.observer, out.estimate, out.flag, ya, va, voltage, kappa, hold)
         self.last = iso

@@ -47,10 +47,18 @@ from eha_common.ros_main import spin_node
 from eha_common.ros_params import NodeParameters
 from eha_common.schema import default_params
 from eha_common.watchdog import StreamMonitor
+from eha_observer.adaptation import AdaptationConfig
 from eha_observer.config import NODE_NAME, SCHEMA, build_config, load_plant_params, plant_command_policy
 from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import Ekbuio, Estimate
-from eha_observer.isolation import REASON_NAMES, IsolatingObserver, IsolationConfig, IsolationOutput, SensorIsolator
+from eha_observer.isolation import (
+    REASON_NAMES,
+    IsolatingObserver,
+    IsolationConfig,
+    IsolationOutput,
+    SensorIsolator,
+    make_adapter,
+)
 from eha_observer.sample_sync import CACHE, Process, Republish, SampleAssembler
 from eha_observer.supervisor import SupervisedObserver
 
@@ -58,6 +66,11 @@ _NS = 1_000_000_000
 PRESSURE_NAMES = ("p1", "p_head", "p_rod")
 FAULT_NAMES = ("sensor_fault", "fault_flag", "nis")
 HARDWARE_ID = "eha_observer"
+# Online effective-parameter estimate (eha_observer.adaptation, docs/observer.md "Model mismatch"):
+# sensor_msgs/JointState, name = the estimated factors, position = factor (1 = nominal model), velocity = its
+# standard deviation, effort = the effective value of the group's first plant parameter (SI); reliable, at
+# the diagnostics period, stamped with the latest sample.
+MODEL_PARAMETERS = "/eha/observer/model_parameters"
 INPUTS = ("position", "p1", "p_head", "p_rod", "command")  # input streams watched for silence
 INPUT_TOPICS = (topics.POSITION, *topics.PRESSURES, topics.COMMAND)
 _POLL_MIN = 0.001  # s (wall): shortest period of the timeout poll
@@ -261,9 +274,16 @@ class ObserverNode(Node):
 
     def _process(self, a: Process) -> None:
         sup = self.supervisor
-        # A stream restart in mid-run (a stalled observer, a time jump) finds the piston anywhere: only the first
-        # stream, or a lockstep plant restarted at sim time 0, starts from the known start-up position.
-        mid_run = a.initialise and self.sync.counters.restarts > 0 and not (self._lockstep and a.stamp_ns == 0)
+        # A stream that does not start with the plant finds the piston anywhere: it starts from the reading. In
+        # lockstep the stamps are sim time, so only a stream starting at sim time 0 (the plant's start) takes the
+        # known start-up position; a node started beside a running lockstep graph, or fed a recording that starts
+        # in mid-motion (`eha play`), starts from the reading as `eha tune` does (tuning.sweep.segment_start). In
+        # realtime (wall-clock stamps) the first stream is taken as the start with the plant (the configured
+        # `initial.position_source`), a restart (a stalled observer, a time jump) as mid-run.
+        if self._lockstep:
+            mid_run = a.initialise and a.stamp_ns != 0
+        else:
+            mid_run = a.initialise and self.sync.counters.restarts > 0
         out, iso = self.fdi.process(a.y, a.valid, a.voltage, a.initialise, a.hold, from_sensor=mid_run)
         self._failures, self._init_skipped, self._last_failure = sup.failures, sup.init_skipped, sup.last_failure
         if out.failure is not None:
@@ -291,6 +311,7 @@ class ObserverNode(Node):
         self._send(msgs)
         if iso is not None:
             self._publish_isolation(a.stamp_ns, iso)
+        self._last_stamp_ns = a.stamp_ns
 
     def _messages(
         self, stamp_ns: int, est: Estimate, flag: bool, usable: bool = True
@@ -405,13 +426,64 @@ class ObserverNode(Node):
         status.values.append(matched_subscriptions(self))
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [status, self.input_guard.status(), self._isolation_status()]
+        arr.status = [status, self.input_guard.status(), self._isolation_status(), self._model_status()]
         self._pub_diag.publish(arr)
+        self._publish_model_parameters()
+
+    # ---- online effective-parameter estimate (eha_observer.adaptation) ------------------------------
+    def model_diagnostics(self) -> tuple[bytes, str, dict[str, str]]:
+        """(level, message, key/values) of the online parameter estimate: factor, std, effective values."""
+        ad = self.adapter
+        if ad is None:
+            return DiagnosticStatus.OK, "online parameter estimate off (nominal model)", {"enabled": "false"}
+        values: dict[str, str] = {"enabled": "true", "updates": str(ad.updates), "frozen_samples": str(ad.frozen)}
+        factors, std = ad.factors, ad.std
+        for j, name in enumerate(ad.names):
+            values[f"{name}.factor"] = f"{factors[j]:.4g}"
+            values[f"{name}.std"] = f"{std[j]:.3g}"
+        for pname, v in ad.effective_values().items():
+            values[f"effective.{pname}"] = f"{v:.5g}"
+        lo, hi = ad.config.factor_min, ad.config.factor_max
+        at_bound = [n for j, n in enumerate(ad.names) if factors[j] <= lo or factors[j] >= hi]
+        if at_bound:
+            return DiagnosticStatus.WARN, f"factor at its plausible bound: {', '.join(at_bound)}", values
+        msg = ", ".join(f"{n} x{factors[j]:.3f}" for j, n in enumerate(ad.names))
+        return DiagnosticStatus.OK, f"effective model: {msg}", values
+
+    def _model_status(self) -> DiagnosticStatus:
+        level, message, values = self.model_diagnostics()
+        st = DiagnosticStatus()
+        st.level = level
+        st.name = f"{self.get_name()}: online model-parameter estimate"
+        st.hardware_id = HARDWARE_ID
+        st.message = message
+        st.values = messages.key_values(values)
+        return st
+
+    def _publish_model_parameters(self) -> None:
+        """MODEL_PARAMETERS (module constant): the factors, their std and effective values."""
+        ad = self.adapter
+        if ad is None or self._last_stamp_ns == 0:
+            return
+        from eha_observer.adaptation import GROUPS
+
+        eff = ad.effective_values()
+        m = messages.joint_state(
+            messages.header(self._last_stamp_ns),
+            list(ad.names),
+            [float(v) for v in ad.factors],
+            [float(v) for v in ad.std],
+            [eff[GROUPS[n][0]] for n in ad.names],
+        )
+        self._pub_model.publish(m)
 
     # ---- sensor-fault isolation (eha_observer.isolation) --------------------------------------------
     def _init_isolation(self, values: Mapping[str, Any]) -> None:
         self.isolator = SensorIsolator(IsolationConfig.from_params(values))
-        self.fdi = IsolatingObserver(self.supervisor, self.isolator)
+        self.adapter = make_adapter(AdaptationConfig.from_params(values), self.observer)
+        self.fdi = IsolatingObserver(self.supervisor, self.isolator, self.adapter)
+        self._pub_model = self.create_publisher(JointState, MODEL_PARAMETERS, topics.RELIABLE_QOS)
+        self._last_stamp_ns = 0
         self._iso_cache: OrderedDict[int, JointState] = OrderedDict()
         self._isolated_names: str | None = None  # last value on ISOLATED_SENSORS (None: nothing sent yet)
         self._isolated_since: dict[str, float] = {}  # sensor -> sample time s of its isolation

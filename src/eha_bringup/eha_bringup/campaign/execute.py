@@ -13,7 +13,13 @@ Worker side (`run_task`, a pure function of the task mapping):
    free samples), flagged fault-free samples and the first flag after the onset (delay). A 50-kappa sweep
    costs one run.
 4. Run metrics (eha_bringup.scenario.metrics.compute_metrics): RMSE before / after the onset against the true
-   position, their ratio, end-stop contact, control effort, the run's own detector figures.
+   position, their ratio, end-stop contact, control effort, the run's own detector figures, and the observer's
+   sensor isolation (isolated_sensor, isolation_delay_s, wrong_isolations: the figures `eha run` prints) with
+   its exposure `monitored_s` (the observer's calibrated samples).
+
+A pressure-sensor fault (sensor p1 / p_head / p_rod) leaves the position sensor healthy: for the position
+detector its whole calibrated run is fault-free evidence (a position flag during it is a false alarm) and it
+has no detection episode; it is scored by its isolation.
 
 With FTC off the switch always forwards the sensor, so the trajectory and d^s do not depend on the detector
 and the sweep is exact for every kappa. With FTC on the feedback switches at the run's own flag; the sweep's
@@ -111,16 +117,19 @@ def evaluate(trace: RunTrace, ev: Mapping[str, Any], fault: Mapping[str, Any]) -
     onset_s = float(fault["onset_s"])
     end_s = float(fault["end_s"])
     has_fault = fault["kind"] != "none" and onset_s < t[-1] + dt / 2
-    onset = int(np.searchsorted(t, onset_s - dt / 2)) if has_fault else n
+    # A pressure-sensor fault leaves the position sensor healthy: for the position detector every calibrated
+    # sample of such a run is fault-free (a position flag there is a false alarm), and it has no episode.
+    position_fault = has_fault and str(fault.get("sensor") or "position") == "position"
+    onset = int(np.searchsorted(t, onset_s - dt / 2)) if position_fault else n
     stop = int(np.searchsorted(t, end_s - dt / 2)) if math.isfinite(end_s) else n
     detect_stop = min(int(np.searchsorted(t, end_s + SETTLE_S - dt / 2)), n) if math.isfinite(end_s) else n
     ff = rep.evaluable & (np.arange(n) < onset)
-    if has_fault and math.isfinite(end_s):
+    if position_fault and math.isfinite(end_s):
         ff |= rep.evaluable & (np.arange(n) >= detect_stop)
     episodes: tuple[FaultEpisode, ...] = ()
     injected = trace.series.injected_fault
-    size = math.nan
-    if has_fault:
+    size = math.nan  # m: peak |injected fault| of the position reading (a pressure fault has no size in m)
+    if position_fault:
         seg = np.abs(injected[onset:stop])
         size = float(np.nanmax(seg)) if np.isfinite(seg).any() else math.nan
         if rep.evaluable[onset:detect_stop].any():
@@ -154,11 +163,16 @@ def evaluate(trace: RunTrace, ev: Mapping[str, Any], fault: Mapping[str, Any]) -
         "own_delay_s": _num(m.detection_delay_s),
         "own_false_alarms": int(m.false_alarms_before_fault),
         "own_first_flag_s": float(t[own[0]]) if own.size else None,
+        # The observer's sensor isolation over the whole run (scenario.metrics.isolation_figures, as `eha run`).
+        "isolated_sensor": m.isolated_sensor,
+        "isolation_delay_s": _num(m.isolation_delay_s),
+        "wrong_isolations": int(m.wrong_isolations),
     }
     return {
         "has_fault": bool(has_fault),
         "fault_size_m": _num(size),
         "fault_free_s": labels.fault_free_s,
+        "monitored_s": float(rep.evaluable.sum()) * dt,  # observer calibrated: the wrong isolations' exposure
         "detectable": bool(episodes),
         "bound_m": bounds,
         "metrics": metrics,

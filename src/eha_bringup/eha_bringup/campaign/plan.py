@@ -7,11 +7,12 @@ persistence grid, transient, fault window). Its key is the SHA-256 of that set w
 an axis value or of the evaluation gives a new key, and the same spec always gives the same keys.
 
 Grid sampling runs, per fault class, the product magnitude x onset x reference x controller x mismatch x seed
-x FTC (mismatch: the product of the groups' scale levels, or `one_at_a_time`: nominal plus each group off
-nominal alone). Random sampling draws `runs` configurations, configuration i from its own generator
-SeedSequence([campaign seed, i]) in a fixed order (class, magnitude, onset, reference, controller, mismatch
-groups, seed), so run i does not change when `runs` grows. Every configuration runs once per FTC setting
-(the pairs give the RMSE ratio with and without FTC); `config_id` names the pair.
+x FTC (mismatch: the union of the spec's designs, `_mismatch_levels`: product, one_at_a_time, corners,
+latin_hypercube; a class with its own `seeds` runs those). Random sampling draws `runs` configurations,
+configuration i from its own generator SeedSequence([campaign seed, i]) in a fixed order (class, magnitude,
+onset, reference, controller, mismatch groups, seed), so run i does not change when `runs` grows. Every
+configuration runs once per FTC setting (the pairs give the RMSE ratio with and without FTC); `config_id`
+names the pair. `mismatch_case` names a run's mismatch: nominal, the one group off nominal, or together.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import hashlib
 import itertools
 import json
 import math
+import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -29,7 +31,7 @@ import numpy as np
 from eha_bringup.campaign.errors import SpecError
 from eha_bringup.campaign.spec import NO_FAULT, CampaignSpec, FaultClass
 
-RESULT_FORMAT = 2  # bump when a run's stored record changes meaning: every run is then recomputed
+RESULT_FORMAT = 3  # bump when a run's stored record changes meaning: every run is then recomputed
 FAULT_NAME = "campaign_fault"  # the injector's name of the run's fault (faults.names)
 
 
@@ -70,27 +72,66 @@ def run_key(task: Mapping[str, Any]) -> str:
     return hashlib.sha256(canonical_json({"format": RESULT_FORMAT, "task": task}).encode()).hexdigest()
 
 
+LHS_STREAM = "campaign.mismatch_design.latin_hypercube"  # names the Latin hypercube's random stream
+
+
 def _mismatch_levels(spec: CampaignSpec) -> list[tuple[float, ...]]:
+    """The mismatch points of a grid: the union of the spec's designs, in their order, each point once.
+
+    product: every combination of the groups' levels; one_at_a_time: nominal (1.0 everywhere), then each
+    group at each of its levels with the others nominal; corners: every group at its lowest or highest level
+    at once (2^G points, the extremes of the "together" case); latin_hypercube n: n points with every group
+    off nominal at once, each group's scale stratified over [lowest, highest level] (McKay, Beckman and
+    Conover 1979; scipy.stats.qmc.LatinHypercube on the stream SeedSequence([seed, crc32(LHS_STREAM)]))."""
     grids = [g.scale.grid(spec.seed) for g in spec.mismatch]
     if not grids:
         return [()]
-    if spec.mismatch_design == "product":
-        return [tuple(float(x) for x in c) for c in itertools.product(*grids)]
+    out: list[tuple[float, ...]] = []
+
+    def add(c: Any) -> None:
+        point = tuple(float(x) for x in c)
+        if point not in out:
+            out.append(point)
+
     nominal = tuple(1.0 for _ in grids)
-    out = [nominal]
-    for i, levels in enumerate(grids):
-        for v in levels:
-            c = list(nominal)
-            c[i] = float(v)
-            if tuple(c) not in out:
-                out.append(tuple(c))
+    for design in spec.mismatch_design:
+        if design == "product":
+            for c in itertools.product(*grids):
+                add(c)
+        elif design == "one_at_a_time":
+            add(nominal)
+            for i, levels in enumerate(grids):
+                for v in levels:
+                    alone = list(nominal)
+                    alone[i] = float(v)
+                    add(alone)
+        elif design == "corners":
+            for c in itertools.product(*[sorted({min(lv), max(lv)}) for lv in grids]):
+                add(c)
+        elif design == "latin_hypercube":
+            from scipy.stats import qmc
+
+            rng = np.random.default_rng(np.random.SeedSequence([spec.seed, zlib.crc32(LHS_STREAM.encode())]))
+            unit = qmc.LatinHypercube(d=len(grids), seed=rng).random(spec.mismatch_points)
+            lo = np.array([min(lv) for lv in grids], dtype=np.float64)
+            hi = np.array([max(lv) for lv in grids], dtype=np.float64)
+            for row in lo + unit * (hi - lo):
+                add(row)
+        else:  # pragma: no cover - spec.py admits only MISMATCH_DESIGNS
+            raise SpecError(f"unknown mismatch design {design!r}")
     return out
+
+
+def mismatch_case(spec: CampaignSpec, scales: tuple[float, ...]) -> str:
+    """'nominal' (every scale 1), the one group off nominal, or 'together' (several groups off at once)."""
+    off = [g.name for g, s in zip(spec.mismatch, scales, strict=True) if s != 1.0]
+    return "nominal" if not off else off[0] if len(off) == 1 else "together"
 
 
 def _grid_configs(spec: CampaignSpec) -> Iterator[Config]:
     mism = _mismatch_levels(spec)
-    seeds = spec.seeds.grid(spec.seed)
     for f in spec.faults:
+        seeds = (f.seeds or spec.seeds).grid(spec.seed)
         mags = f.magnitude.grid(spec.seed) if f.magnitude is not None else (math.nan,)
         onsets = f.onset.grid(spec.seed) if f.onset is not None else (math.inf,)
         refs = (f.reference,) if f.reference is not None else spec.reference_axis
@@ -113,7 +154,7 @@ def _random_configs(spec: CampaignSpec) -> Iterator[Config]:
         )
         c = str(spec.controllers[int(rng.integers(len(spec.controllers)))])
         mm = tuple(float(g.scale.draw(rng)) for g in spec.mismatch)
-        s = int(spec.seeds.draw(rng))
+        s = int((f.seeds or spec.seeds).draw(rng))
         yield Config(f, m, o, r, c, mm, s)
 
 
@@ -178,6 +219,7 @@ def _axes(spec: CampaignSpec, cfg: Config, ftc: bool) -> dict[str, Any]:
     }
     for g, s in zip(spec.mismatch, cfg.mismatch, strict=True):
         axes[f"mismatch_{g.name}"] = s
+    axes["mismatch_case"] = mismatch_case(spec, cfg.mismatch)
     return axes
 
 
@@ -216,6 +258,7 @@ def plan(spec: CampaignSpec, validate: bool = True) -> list[Run]:
                 "onset_s": cfg.onset,
                 "end_s": cfg.fault.end if cfg.fault.kind != NO_FAULT else math.inf,
                 "kind": cfg.fault.kind,
+                "sensor": cfg.fault.sensor if cfg.fault.kind != NO_FAULT else "",
             }
             task = {"params": params, "duration": spec.duration, "evaluation": ev, "fault": fault}
             key = run_key(task)

@@ -5,6 +5,8 @@ roc.png          ROC-style: detection rate against false alarms per hour, one cu
 delay_size.png   detection delay (median and 90 % per class and size level) against the fault size at the
                  recommended setting
 mismatch.png     false alarms per hour and detection rate against each mismatch group's scale factor
+isolation.png    wrong isolations per hour [95 %] against each mismatch group's scale factor, and the
+                 isolation delay (median, 90 %) and rate per pressure-sensor fault class (campaigns with isolation)
 """
 
 from __future__ import annotations
@@ -87,7 +89,8 @@ def plot_delay_size(summary: Mapping[str, Any], path: Path) -> Path:
     ax.set_xlabel("fault size: peak |injected fault| (mm, median of the level)")
     ax.set_ylabel("detection delay (ms)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    if by:
+        ax.legend(fontsize=8)
     best = summary["recommendation"]["best"]
     if best is not None:
         ax.set_title(f"recommended setting: kappa {best['kappa'] * 1e3:.3g} mm, N = {best['persistence']}")
@@ -122,9 +125,55 @@ def plot_mismatch(summary: Mapping[str, Any], path: Path) -> Path:
     return path
 
 
+def plot_isolation(summary: Mapping[str, Any], path: Path) -> Path:
+    plt = _plt()
+    iso = summary["isolation"]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7))
+    ax = axes[0]
+    for i, (g, rows) in enumerate((iso.get("mismatch") or {}).items()):
+        c = _COLORS[i % len(_COLORS)]
+        xs = np.array([_v(r["scale_value"]) for r in rows])
+        wi = np.array([_v(r["wrong_isolations_per_hour"]) for r in rows])
+        lo = np.array([_v(r["wi_per_hour_lo95"]) for r in rows])
+        hi = np.array([_v(r["wi_per_hour_hi95"]) for r in rows])
+        ax.errorbar(xs, wi, yerr=[wi - lo, hi - wi], fmt="o-", color=c, capsize=3, label=g)
+    o = iso["overall"]
+    ax.set_title(
+        f"{o['wrong_isolations']} wrong isolations in {o['runs']} runs ({o['monitored_h']:.2f} h monitored); "
+        "the observer keeps the nominal model",
+        fontsize=9,
+    )
+    ax.set_xlabel("scale factor of the plant parameter(s) (every run at that level of the group)")
+    ax.set_ylabel("wrong isolations per hour [95 %]")
+    ax.grid(True, alpha=0.3)
+    if iso.get("mismatch"):
+        ax.legend(fontsize=8)
+    ax = axes[1]
+    rows = iso.get("by_pressure_fault") or []
+    x = np.arange(len(rows))
+    med = np.array([_v(r["delay_s"]["p50"]) * 1e3 for r in rows])
+    p90 = np.array([_v(r["delay_s"]["p90"]) * 1e3 for r in rows])
+    ax.bar(x - 0.2, med, 0.4, color="tab:blue", label="median")
+    ax.bar(x + 0.2, p90, 0.4, color="tab:orange", label="90 %")
+    labels = [f"{r['fault_class']} ({_v(r['isolation_rate']):.2g})" for r in rows]
+    ax.set_xticks(x, labels, rotation=60, ha="right", fontsize=7)
+    ax.set_ylabel("isolation delay (ms)")
+    ax.set_xlabel("pressure-sensor fault class (isolation rate)", fontsize=8)
+    ax.grid(True, axis="y", alpha=0.3)
+    if rows:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_all(summary: Mapping[str, Any], out_dir: Path) -> dict[str, Path]:
-    return {
+    out = {
         "roc.png": plot_roc(summary, out_dir / "roc.png"),
         "delay_size.png": plot_delay_size(summary, out_dir / "delay_size.png"),
         "mismatch.png": plot_mismatch(summary, out_dir / "mismatch.png"),
     }
+    if "isolation" in summary:
+        out["isolation.png"] = plot_isolation(summary, out_dir / "isolation.png")
+    return out

@@ -8,7 +8,7 @@ Files in the results directory (default `campaigns/<spec name>/`):
     table.parquet                one row per run x persistence x kappa
     summary.json / summary.md    eha_bringup.campaign.summary
     recommended_observer.yaml    the recommended detector as an observer params file
-    roc.png, delay_size.png, mismatch.png
+    roc.png, delay_size.png, mismatch.png, isolation.png
 """
 
 from __future__ import annotations

@@ -6,11 +6,15 @@
       seed: 13                   # campaign seed of every random draw (default 0)
       sampling: grid             # grid: the product of the axes | random: `runs` Monte Carlo draws
       runs: 1000                 # random sampling only
-      mismatch_design: product   # product of the mismatch groups | one_at_a_time (nominal + one group off)
+      mismatch_design: product   # product | one_at_a_time (nominal + one group off) | corners (every group at
+                                 # its lowest or highest level at once) | {latin_hypercube: n}, or a list
+                                 # of these (their union, in order, duplicates once)
       transient: 2.0             # s at the start left out of the tracking RMSE (default 2)
     seeds: {range: [1, 10]}      # plant noise seeds (plant_sim.seed): a list, an int or {range: [a, b]}
     faults:                      # fault classes; kind 'none' = fault-free runs
       additive: {kind: step, sensor: position, magnitude: [0.05, 0.1], onset: 10.0, reference: sine}
+      p1_step: {kind: step, sensor: p1, magnitude: 5.0e+5, onset: 10.0}   # a pressure sensor (Pa): isolation
+      free: {kind: none, seeds: {range: [1, 30]}}   # a class's own seeds replace `seeds` for its runs
     mismatch:                    # plant model.* parameters scaled, the observer keeps the nominal model
       friction: {params: [viscous_up, coulomb_up], scale: {uniform: [0.8, 1.2], draws: 4}}
     references: {sine: {type: sine}}   # named controller reference.* settings
@@ -53,12 +57,15 @@ TOP_KEYS = (
     "params",
 )
 CAMPAIGN_KEYS = ("description", "duration", "seed", "sampling", "runs", "mismatch_design", "transient")
-FAULT_KEYS = ("kind", "sensor", "magnitude", "onset", "end", "reference", "keys", "weight")
+FAULT_KEYS = ("kind", "sensor", "magnitude", "onset", "end", "reference", "keys", "weight", "seeds")
 MISMATCH_KEYS = ("params", "scale")
 DETECTOR_KEYS = ("kappa", "persistence", "target_false_alarm_rate")
 DIST_KINDS = ("uniform", "normal", "loguniform")
 NODES = ("plant_sim", "observer", "ftc_switch", "controller")
 NO_FAULT = "none"
+SENSORS = ("position", "p1", "p_head", "p_rod")  # eha_plant_sim.sensors order (the isolation columns)
+PRESSURE_SENSORS = SENSORS[1:]
+MISMATCH_DESIGNS = ("product", "one_at_a_time", "corners", "latin_hypercube")
 
 
 def _hint(word: str, options: Sequence[str]) -> str:
@@ -212,6 +219,7 @@ class FaultClass:
     reference: str | None = None  # pinned reference name (else the reference axis)
     keys: Mapping[str, Any] = field(default_factory=dict)  # further fixed keys of the kind
     weight: float = 1.0  # random sampling: relative probability of the class
+    seeds: Levels | None = None  # the class's own noise seeds (else the spec's `seeds`)
 
 
 @dataclass(frozen=True)
@@ -239,7 +247,7 @@ class CampaignSpec:
     seed: int
     sampling: str
     runs: int
-    mismatch_design: str
+    mismatch_design: tuple[str, ...]  # MISMATCH_DESIGNS, their union in this order
     transient: float
     seeds: Levels
     faults: tuple[FaultClass, ...]
@@ -251,6 +259,7 @@ class CampaignSpec:
     detector: DetectorSweep
     params: Mapping[str, Mapping[str, Any]]  # node -> flat overrides
     document: Mapping[str, Any] = field(default_factory=dict)  # the parsed YAML (stored with the results)
+    mismatch_points: int = 0  # latin_hypercube design: number of points
 
 
 def _flat(prefix: str, tree: Mapping[str, Any], out: dict[str, Any]) -> None:
@@ -281,6 +290,38 @@ def _kappas(doc: Any) -> tuple[float, ...]:
     if any(v <= 0 for v in lv.values):
         raise SpecError(f"'{where}' values must be > 0 m")
     return tuple(sorted(lv.values))
+
+
+def _mismatch_design(doc: Any) -> tuple[tuple[str, ...], int]:
+    """`campaign.mismatch_design`: a design or a list of designs -> (design names in order, LHS points)."""
+    where = "campaign.mismatch_design"
+    items = list(doc) if isinstance(doc, (list, tuple)) else [doc]
+    if not items:
+        raise SpecError(f"'{where}' must not be empty; designs: {', '.join(MISMATCH_DESIGNS)}")
+    names: list[str] = []
+    points = 0
+    for item in items:
+        if isinstance(item, Mapping):
+            if len(item) != 1 or "latin_hypercube" not in item:
+                keys = ", ".join(str(k) for k in item)
+                raise SpecError(f"'{where}': a mapping must be {{latin_hypercube: n}}, got keys {keys}")
+            points = int(_number(f"{where}.latin_hypercube", item["latin_hypercube"], integer=True))
+            if points < 1:
+                raise SpecError(f"'{where}.latin_hypercube' (number of points) must be >= 1")
+            name = "latin_hypercube"
+        else:
+            name = str(item)
+            if name not in MISMATCH_DESIGNS:
+                raise SpecError(
+                    f"'{where}' = {item!r} is unknown{_hint(name, MISMATCH_DESIGNS)}; "
+                    f"designs: {', '.join(MISMATCH_DESIGNS)}"
+                )
+            if name == "latin_hypercube":
+                raise SpecError(f"'{where}': latin_hypercube needs its number of points: {{latin_hypercube: n}}")
+        if name in names:
+            raise SpecError(f"'{where}' lists '{name}' twice")
+        names.append(name)
+    return tuple(names), points
 
 
 def _model_params() -> dict[str, Any]:
@@ -337,11 +378,12 @@ def _parse(p: Path) -> CampaignSpec:
             raise SpecError("'campaign.runs' must be >= 1")
     elif "runs" in meta:
         raise SpecError("'campaign.runs' is for sampling: random (a grid runs the product of its axes)")
-    design = str(meta.get("mismatch_design", "product"))
-    if design not in ("product", "one_at_a_time"):
-        raise SpecError(f"'campaign.mismatch_design' = {design!r}: product | one_at_a_time")
-    if design == "one_at_a_time" and sampling == "random":
-        raise SpecError("'campaign.mismatch_design: one_at_a_time' needs sampling: grid")
+    design, lhs_points = _mismatch_design(meta.get("mismatch_design", "product"))
+    if design != ("product",) and sampling == "random":
+        raise SpecError(
+            f"'campaign.mismatch_design: {list(design)}' needs sampling: grid "
+            "(random sampling draws every group's scale at once already)"
+        )
     transient = _number("campaign.transient", meta.get("transient", 2.0))
     if not 0 <= transient < duration:
         raise SpecError(f"'campaign.transient' = {transient} must be in [0, duration)")
@@ -385,17 +427,23 @@ def _parse(p: Path) -> CampaignSpec:
         weight = _number(f"{where}.weight", fd.get("weight", 1.0))
         if not weight > 0:
             raise SpecError(f"'{where}.weight' must be > 0")
+        cls_seeds = (
+            parse_levels(f"{where}.seeds", fd["seeds"], kind="int", sampling=sampling, lo=0) if "seeds" in fd else None
+        )
         if kind == NO_FAULT:
-            extra = sorted(set(fd) - {"kind", "reference", "weight"})
+            extra = sorted(set(fd) - {"kind", "reference", "weight", "seeds"})
             if extra:
                 raise SpecError(f"'{where}': a fault-free class takes no {extra}")
-            faults.append(FaultClass(str(name), NO_FAULT, reference=ref, weight=weight))
+            faults.append(FaultClass(str(name), NO_FAULT, reference=ref, weight=weight, seeds=cls_seeds))
             continue
         cls = FAULT_KINDS[str(kind)]
-        sensor = str(fd.get("sensor", "position"))
-        sensors = ("position", "p1", "p_head", "p_rod")
-        if sensor not in sensors:
-            raise SpecError(f"'{where}.sensor' = {sensor!r}{_hint(sensor, sensors)}; allowed: {', '.join(sensors)}")
+        sensor = fd.get("sensor", "position")
+        if sensor not in SENSORS:
+            raise SpecError(
+                f"'{where}.sensor' = {sensor!r} is not a sensor{_hint(str(sensor), SENSORS)}; "
+                f"allowed: {', '.join(SENSORS)}"
+            )
+        sensor = str(sensor)
         mkey = cls.KEYS[0].key if cls.KEYS else None
         magnitude = None
         if mkey is None:
@@ -414,7 +462,9 @@ def _parse(p: Path) -> CampaignSpec:
             raise SpecError(f"'{where}.keys' must map further keys of kind '{kind}' to values")
         allowed = [k.key for k in cls.KEYS if k.key != mkey]
         _check_keys(f"{where}.keys", keys, allowed)
-        faults.append(FaultClass(str(name), str(kind), sensor, mkey, magnitude, onset, end, ref, dict(keys), weight))
+        faults.append(
+            FaultClass(str(name), str(kind), sensor, mkey, magnitude, onset, end, ref, dict(keys), weight, cls_seeds)
+        )
     if not any(f.kind == NO_FAULT or f.onset is not None for f in faults):
         raise SpecError("'faults' needs at least one class")
 
@@ -495,4 +545,5 @@ def _parse(p: Path) -> CampaignSpec:
         detector=DetectorSweep(kappas, tuple(int(x) for x in pers), target),
         params=params,
         document=dict(doc),
+        mismatch_points=lhs_points,
     )

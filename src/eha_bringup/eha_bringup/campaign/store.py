@@ -7,7 +7,9 @@ one. Floats are written with Python's shortest round-trip repr: a record read ba
 
 The table (`table.parquet`, pyarrow) has one row per run x persistence x kappa: the run's axes, its metrics
 and the detector figures of that setting; a missing value (no detection: `delay_s`, no fault: `fault_magnitude`,
-no RMSE window) is a null. It holds only what the spec determines (no timings, no worker
+no RMSE window, no isolation: `isolated_sensor`, `isolation_delay_s`) is a null. The isolation figures
+(`isolated_sensor`, `isolation_delay_s`, `wrong_isolations`, exposure `monitored_s`) are per run, repeated
+over the detector settings. It holds only what the spec determines (no timings, no worker
 names): the same spec gives the same table on any cluster, in any completion order.
 """
 
@@ -81,6 +83,9 @@ METRIC_COLUMNS = (
     "own_delay_s",
     "own_false_alarms",
     "own_first_flag_s",
+    "isolated_sensor",
+    "isolation_delay_s",
+    "wrong_isolations",
 )
 
 
@@ -123,12 +128,15 @@ def table_rows(
     detectable = np.array([bool(r["detectable"]) for r in records], dtype=np.bool_)
     cols["detectable"] = np.repeat(detectable, per_run)
     cols["fault_free_s"] = rep([float(r["fault_free_s"]) for r in records], np.float64)
+    cols["monitored_s"] = rep([float(r["monitored_s"]) for r in records], np.float64)
     for c in METRIC_COLUMNS:
         vals = [r["metrics"][c] for r in records]
         if c in ("hit_end_stop", "own_detected"):
             cols[c] = rep(vals, np.bool_)
-        elif c == "own_false_alarms":
+        elif c in ("own_false_alarms", "wrong_isolations"):
             cols[c] = rep(vals, np.int64)
+        elif c == "isolated_sensor":
+            cols[c] = rep(vals, object)  # a sensor name, null when the observer isolated none
         else:
             cols[c] = rep([_nan(v) for v in vals], np.float64)
     cols["persistence"] = np.tile(np.repeat(np.asarray(pers, dtype=np.int64), k.size), n_runs)
@@ -151,7 +159,10 @@ def write_table(path: Path, cols: Mapping[str, np.ndarray]) -> Path:
     import pyarrow.parquet as pq
 
     arrays = {
-        name: pa.array(v, from_pandas=True) if v.dtype.kind == "f" else pa.array(v.tolist() if v.dtype == object else v)
+        # Object columns are strings (names, keys); typed so that an all-null one (no isolation) stays a string.
+        name: pa.array(v, from_pandas=True)
+        if v.dtype.kind == "f"
+        else (pa.array(v.tolist(), type=pa.string()) if v.dtype == object else pa.array(v))
         for name, v in cols.items()
     }
     table = pa.table(arrays)

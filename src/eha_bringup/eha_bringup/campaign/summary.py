@@ -21,6 +21,16 @@ At the recommended setting: missed-detection rate and delay percentiles (50/90/9
 and size (the class's magnitude level; random draws are binned into quartiles), and the sensitivity to each
 mismatch group (same figures per scale level or quartile bin). RMSE ratio (after / before the onset, true
 position) percentiles for FTC on and off per fault class, and per configuration pair off / on.
+
+Sensor isolation (`isolation`, every run, FTC on and off: the isolation bank does not depend on the swept
+kappa), from the per-run `isolated_sensor`, `isolation_delay_s`, `wrong_isolations` and exposure `monitored_s`:
+    wrong isolations per hour of monitored operation with the false alarms' interval (k wrong isolations in
+    the n calibrated samples of dt: Clopper-Pearson of k / n scaled by 3600 / dt, stats.rate_per_hour), over
+    every run, per mismatch case (nominal / one group alone / together), per mismatch group and level
+    isolation per pressure-fault class (sensor p1 / p_head / p_rod): isolation rate (runs whose faulty sensor
+    was isolated at or after the fault's start) with its Clopper-Pearson interval, delay p50 / p90 / max,
+    the runs whose first isolation was the faulty sensor, wrong isolations, and runs with a position flag
+    after the onset (a pressure fault must not raise it).
 """
 
 from __future__ import annotations
@@ -32,10 +42,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from eha_bringup.campaign.spec import PRESSURE_SENSORS
 from eha_bringup.campaign.stats import SECONDS_PER_HOUR, clopper_pearson, rate_per_hour
 
 FloatArray = npt.NDArray[np.float64]
 PERCENTILES = (50.0, 90.0, 99.0)
+ISOLATION_PERCENTILES = (50.0, 90.0)
 RATIO_PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
 POISSON_ZERO_95 = -math.log(0.05)  # no alarm in T h shows rate < 3/T at 95 % (one-sided)
 
@@ -199,19 +211,115 @@ def summarise(
         "timing": dict(timing or {}),
     }
     best = rec["best"]
+    at: dict[str, np.ndarray] | None = None
     if best is not None:
         sel = (ev["persistence"] == best["persistence"]) & (ev["kappa"] == best["kappa"])
         at = {k: v[sel] for k, v in ev.items()}
         out["by_fault"] = _by_fault(at)
         out["mismatch"] = {g: _by_level(at, f"mismatch_{g}", dt) for g in mismatch_groups}
     out["rmse_ratio"] = _rmse(runs)
+    if "wrong_isolations" in runs:
+        out["isolation"] = isolation_summary(runs, dt, mismatch_groups, at)
+        if best is not None:  # the detector setting of the by_case position false alarms
+            out["isolation"]["position_flag_at"] = {"persistence": best["persistence"], "kappa": best["kappa"]}
+    return out
+
+
+def _names(col: np.ndarray) -> np.ndarray:
+    """A string column with nulls (None, or NaN after _arrays) as '' ."""
+    return np.array(["" if x is None or (isinstance(x, float) and math.isnan(x)) else str(x) for x in col])
+
+
+def wrong_isolation_rate(runs: Mapping[str, np.ndarray], mask: np.ndarray, dt: float) -> dict[str, Any]:
+    """Wrong isolations per hour of monitored operation over the runs `mask` (module docstring)."""
+    k = int(runs["wrong_isolations"][mask].sum())
+    samples = int(np.round(runs["monitored_s"][mask] / dt).sum())
+    rate, lo, hi = rate_per_hour(k, samples, dt) if samples >= k else (math.nan, math.nan, math.nan)
+    return {
+        "runs": int(mask.sum()),
+        "monitored_h": samples * dt / SECONDS_PER_HOUR,
+        "wrong_isolations": k,
+        "runs_with_wrong_isolation": int((runs["wrong_isolations"][mask] > 0).sum()),
+        "wrong_isolations_per_hour": _num(rate),
+        "wi_per_hour_lo95": _num(lo),
+        "wi_per_hour_hi95": _num(hi),
+    }
+
+
+def _position_fa(at: Mapping[str, np.ndarray] | None, col: str, value: Any, dt: float) -> dict[str, Any]:
+    """Position false alarms per hour at the recommended setting over the evidence rows with col == value."""
+    if at is None or col not in at:
+        return {}
+    m = at[col] == value
+    fa = int(at["false_alarms"][m].sum())
+    rate, lo, hi = rate_per_hour(fa, int(np.round(at["fault_free_s"][m] / dt).sum()), dt)
+    return {"position_false_alarms_per_hour": _num(rate), "fa_per_hour_lo95": _num(lo), "fa_per_hour_hi95": _num(hi)}
+
+
+def isolation_summary(
+    runs: Mapping[str, np.ndarray],
+    dt: float,
+    mismatch_groups: Sequence[str],
+    at: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """The sensor-isolation figures of the module docstring from the one-row-per-run columns `runs`."""
+    everything = np.ones(runs["run"].size, dtype=bool)
+    out: dict[str, Any] = {"overall": wrong_isolation_rate(runs, everything, dt)}
+    if "mismatch_case" in runs:
+        cases = [str(c) for c in dict.fromkeys(runs["mismatch_case"].tolist())]  # first-seen order
+        out["by_case"] = [
+            {
+                "case": c,
+                **wrong_isolation_rate(runs, runs["mismatch_case"] == c, dt),
+                **_position_fa(at, "mismatch_case", c, dt),
+            }
+            for c in cases
+        ]
+    out["mismatch"] = {
+        g: [
+            {"scale": label, "scale_value": x, **wrong_isolation_rate(runs, m, dt)}
+            for label, m, x in _levels(runs[f"mismatch_{g}"].astype(np.float64))
+        ]
+        for g in mismatch_groups
+    }
+    sensor = _names(runs["fault_sensor"])
+    isolated = _names(runs["isolated_sensor"])
+    delay = runs["isolation_delay_s"].astype(np.float64)
+    classes: list[dict[str, Any]] = []
+    pressure = runs["has_fault"] & np.isin(sensor, PRESSURE_SENSORS)
+    for cls in dict.fromkeys(runs["fault_class"][pressure].tolist()):
+        c = pressure & (runs["fault_class"] == cls)
+        n = int(c.sum())
+        ok = c & np.isfinite(delay)
+        k = int(ok.sum())
+        lo, hi = clopper_pearson(k, n)
+        d = delay[ok]
+        classes.append(
+            {
+                "fault_class": str(cls),
+                "kind": str(runs["fault_kind"][c][0]),
+                "sensor": str(sensor[c][0]),
+                "runs": n,
+                "isolated": k,
+                "isolation_rate": k / n if n else None,
+                "isolation_lo95": _num(lo),
+                "isolation_hi95": _num(hi),
+                "first_isolated_faulty": int((isolated[c] == sensor[c]).sum()),
+                "delay_s": {**_pct(d, ISOLATION_PERCENTILES), "max": float(d.max()) if d.size else None},
+                "wrong_isolations": int(runs["wrong_isolations"][c].sum()),
+                "position_flagged_runs": int(runs["own_detected"][c].sum()),
+            }
+        )
+    out["by_pressure_fault"] = classes
     return out
 
 
 def _by_fault(at: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
     out = []
-    for cls in np.unique(at["fault_class"][at["has_fault"]]):
-        c = at["has_fault"] & (at["fault_class"] == cls)
+    # Position-sensor faults only: a pressure fault is no position-detector episode (scored by its isolation).
+    position = at["has_fault"] & (_names(at["fault_sensor"]) == "position") if "fault_sensor" in at else at["has_fault"]
+    for cls in np.unique(at["fault_class"][position]):
+        c = position & (at["fault_class"] == cls)
         for label, m, _ in _levels(at["fault_magnitude"][c]):
             sel = np.flatnonzero(c)[m]
             det = sel[at["detectable"][sel]]
@@ -351,6 +459,8 @@ def format_summary(s: Mapping[str, Any]) -> str:
                 f"{_f(r['fa_per_hour_hi95'])}] | {_f(r['detection_rate'])} | "
                 f"{_f(r['delay_s']['p50'], 1e3)} / {_f(r['delay_s']['p90'], 1e3)} |"
             )
+    if "isolation" in s:
+        lines += format_isolation(s["isolation"])
     rr = s["rmse_ratio"]
     lines += ["", "## RMSE ratio after / before the onset (true position)", ""]
     lines.append("| class | FTC | runs | p5 | p25 | p50 | p75 | p95 |")
@@ -361,6 +471,65 @@ def format_summary(s: Mapping[str, Any]) -> str:
             qs = " | ".join(_f(r[f"p{q:g}"]) for q in RATIO_PERCENTILES)
             lines.append(f"| {cls} | {label} | {n} | {qs} |")
     return "\n".join(lines) + "\n"
+
+
+def _wi(r: Mapping[str, Any]) -> str:
+    return f"{_f(r['wrong_isolations_per_hour'])} [{_f(r['wi_per_hour_lo95'])}, {_f(r['wi_per_hour_hi95'])}]"
+
+
+def format_isolation(iso: Mapping[str, Any]) -> list[str]:
+    """The markdown tables of the `isolation` summary entry."""
+    o = iso["overall"]
+    lines = [
+        "",
+        "## Sensor isolation (every run)",
+        "",
+        f"wrong isolations: {o['wrong_isolations']} in {o['runs']} runs ({o['runs_with_wrong_isolation']} runs with "
+        f"one or more), {o['monitored_h']:.3f} h monitored: {_wi(o)} per hour [95 %]",
+    ]
+    if iso.get("by_case"):
+        at = iso.get("position_flag_at")
+        where = f" (kappa {at['kappa'] * 1e3:.4g} mm, N = {at['persistence']})" if at else ""
+        lines += ["", "### Wrong isolations per mismatch case", ""]
+        lines.append(
+            f"| case | runs | monitored (h) | wrong isolations (runs) | WI/h [95 %] | position FA/h [95 %]{where} |"
+        )
+        lines.append("|---|---|---|---|---|---|")
+        for r in iso["by_case"]:
+            fa = (
+                f"{_f(r['position_false_alarms_per_hour'])} [{_f(r['fa_per_hour_lo95'])}, {_f(r['fa_per_hour_hi95'])}]"
+                if "position_false_alarms_per_hour" in r
+                else "-"
+            )
+            lines.append(
+                f"| {r['case']} | {r['runs']} | {r['monitored_h']:.3f} | {r['wrong_isolations']} "
+                f"({r['runs_with_wrong_isolation']}) | {_wi(r)} | {fa} |"
+            )
+    for g, rows in (iso.get("mismatch") or {}).items():
+        lines += ["", f"### Wrong isolations against mismatch '{g}'", ""]
+        lines.append("| scale | runs | monitored (h) | wrong isolations (runs) | WI/h [95 %] |")
+        lines.append("|---|---|---|---|---|")
+        for r in rows:
+            lines.append(
+                f"| {r['scale']} | {r['runs']} | {r['monitored_h']:.3f} | {r['wrong_isolations']} "
+                f"({r['runs_with_wrong_isolation']}) | {_wi(r)} |"
+            )
+    if iso.get("by_pressure_fault"):
+        lines += ["", "### Isolation per pressure-sensor fault class", ""]
+        lines.append(
+            "| class | sensor (kind) | runs | isolated [95 %] | first isolated = faulty | delay p50 / p90 / max (ms) "
+            "| wrong isolations | position flag raised (runs) |"
+        )
+        lines.append("|---|---|---|---|---|---|---|---|")
+        for r in iso["by_pressure_fault"]:
+            d = r["delay_s"]
+            lines.append(
+                f"| {r['fault_class']} | {r['sensor']} ({r['kind']}) | {r['runs']} | {r['isolated']} = "
+                f"{_f(r['isolation_rate'])} [{_f(r['isolation_lo95'])}, {_f(r['isolation_hi95'])}] | "
+                f"{r['first_isolated_faulty']} | {_f(d['p50'], 1e3)} / {_f(d['p90'], 1e3)} / {_f(d['max'], 1e3)} | "
+                f"{r['wrong_isolations']} | {r['position_flagged_runs']} |"
+            )
+    return lines
 
 
 def recommended_params_yaml(s: Mapping[str, Any], source: str) -> str:

@@ -19,4 +19,5 @@ COMMAND_MODULES: tuple[str, ...] = (
     "play",
     "tune",
     "campaign",
+    "identify",
 )

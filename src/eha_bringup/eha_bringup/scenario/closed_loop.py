@@ -82,11 +82,12 @@ class ClosedLoop:
         from eha_ftc_switch.config import SCHEMA as SWITCH_SCHEMA
         from eha_ftc_switch.config import SwitchConfig
         from eha_ftc_switch.switch import FlagSwitch
+        from eha_observer.adaptation import AdaptationConfig
         from eha_observer.config import SCHEMA as OBSERVER_SCHEMA
         from eha_observer.config import build_config, load_plant_params, plant_command_policy
         from eha_observer.detector import FaultDetector
         from eha_observer.ekbuio import Ekbuio
-        from eha_observer.isolation import IsolatingObserver, IsolationConfig, SensorIsolator
+        from eha_observer.isolation import IsolatingObserver, IsolationConfig, SensorIsolator, make_adapter
         from eha_observer.supervisor import SupervisedObserver
         from eha_plant_sim import plant_schema
         from eha_plant_sim.simulator import PlantSimulator, SimulatorConfig
@@ -105,7 +106,9 @@ class ClosedLoop:
         # The observer node's failure handling (reset from the measurements, estimate withheld while recovering).
         self.supervised = SupervisedObserver(self.observer, self.detector)
         # The node's sensor isolation (bank of EKBUIOs, eha_observer.isolation) after the observer's step.
-        self.fdi = IsolatingObserver(self.supervised, SensorIsolator(IsolationConfig.from_params(obs_values)))
+        # The online effective-parameter estimate (eha_observer.adaptation) between the main observer and the bank.
+        adapter = make_adapter(AdaptationConfig.from_params(obs_values), self.observer)
+        self.fdi = IsolatingObserver(self.supervised, SensorIsolator(IsolationConfig.from_params(obs_values)), adapter)
         self.switch = FlagSwitch(SwitchConfig.from_params(SWITCH_SCHEMA.validate(params["ftc_switch"])))
         ctl_values = CONTROLLER_SCHEMA.validate(params["controller"])
         self.controller = PositionController.from_params(ctl_values)

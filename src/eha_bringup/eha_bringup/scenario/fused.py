@@ -101,6 +101,21 @@ _OBSERVER_PARAMS = frozenset(
         "initial.position_std",
         "initial.velocity_std",
         "integrator.substeps",
+        "adaptation.bulk_modulus_std",
+        "adaptation.during_calibration",
+        "adaptation.enabled",
+        "adaptation.factor_max",
+        "adaptation.factor_min",
+        "adaptation.freeze_ratio",
+        "adaptation.innovation_scale",
+        "adaptation.uncertainty_floor",
+        "adaptation.friction_std",
+        "adaptation.inflate_residuals",
+        "adaptation.load_std",
+        "adaptation.min_speed",
+        "adaptation.perturbation",
+        "adaptation.random_walk",
+        "adaptation.valve_area_std",
         "isolation.consistency_ratio",
         "isolation.dropout_samples",
         "isolation.enabled",
@@ -133,6 +148,7 @@ _OBSERVER_PARAMS = frozenset(
 _SWITCH_PARAMS = frozenset(
     {
         "allow_runtime_disable",
+        "clock_mode",
         "diagnostics_period",
         "enabled",
         "extrapolate_estimate",  # acts only on an estimate older than the sample: never in lockstep
@@ -148,7 +164,6 @@ _SWITCH_PARAMS = frozenset(
         "sensor_grace",
         "sensor_max",
         "sensor_min",
-        "sync",
     }
 )
 _CONTROLLER_PARAMS = frozenset(
@@ -467,6 +482,24 @@ class FusedLoop:
         guard = loop.observer_guard
         guard_f = np.array([guard.limit, float(guard.policy == "reject")])
 
+        # The online parameter estimate (IsolatingObserver.adapter): copies of its state, so a run leaves the
+        # ClosedLoop's objects as they were; without one an empty state (no factor) that the kernel never reads.
+        from eha_observer import adaptation
+
+        adapter = loop.fdi.adapter
+        ad_on = adapter is not None
+        if adapter is not None:
+            ad_state = adaptation.copy_state(adapter.state)
+            ad_freeze = float(adapter.config.freeze_ratio)
+        else:
+            ad_state = adaptation.adapt_state(
+                adaptation.AdaptationConfig(enabled=False, initial_std=(0.0,) * len(adaptation.FACTOR_NAMES)),
+                np.asarray(obs._p, dtype=np.float64),
+                cfg.sample_period,
+            )
+            ad_freeze = 1.0
+        p_obs = np.array(obs._p, dtype=np.float64)  # rewritten by the estimate: the observer's stays nominal
+
         truth = np.empty((n, 5))
         measured = np.empty((n, fk.NY))
         valid = np.empty((n, fk.NY), dtype=np.bool_)
@@ -496,7 +529,7 @@ class FusedLoop:
             terms.active,
             np.array(plant._faults._zeros, dtype=np.float64),
             ref,
-            obs._p,
+            p_obs,
             obs._qs,
             obs._rs,
             obs._C,
@@ -524,6 +557,9 @@ class FusedLoop:
             command,
             isolated,
             iso_stat,
+            ad_on,
+            ad_freeze,
+            ad_state,
         )
         if status != fk.STATUS_OK:
             from eha_common.errors import InvalidCommandError

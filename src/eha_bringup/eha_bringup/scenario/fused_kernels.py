@@ -40,7 +40,7 @@ import numpy.typing as npt
 
 from eha_belbic.controller import MAX_ABS_INPUT_M
 from eha_common.jit import njit, njit_noalloc
-from eha_observer import bank, kernels
+from eha_observer import adaptation, bank, kernels
 from eha_plant_sim.integrator import forget_evaluation, workspace, zoh_step_into
 
 FloatArray = npt.NDArray[np.float64]
@@ -549,6 +549,7 @@ def isolator_step(
     C: FloatArray,
     ebar_col: FloatArray,
     limits: FloatArray,
+    mv: FloatArray,
     obs_f: FloatArray,
     obs_i: IntArray,
     iso_f: FloatArray,
@@ -572,7 +573,8 @@ def isolator_step(
 ) -> None:
     """SensorIsolator.step after the main observer's step (estimate of sample k_est, its d^s `d`, `flag`).
 
-    y, valid: the sample before masking. On a pressure isolation the main observer's X, Ps (scaled) take
+    y, valid: the sample before masking; mv (4,): the model variance of the online estimate (bank.bank_step).
+    On a pressure isolation the main observer's X, Ps (scaled) take
     the blind member's state (SensorIsolator._isolate -> Ekbuio.load_state). Writes isolated_out (4,) and
     statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
     bw: `bank_scratch()`.
@@ -610,6 +612,7 @@ def isolator_step(
                 obs_f[OF_CAL_GATE],
                 obs_f[OF_CAL_JUMP],
                 obs_f[OF_CAL_DRIFT],
+                mv,
                 z,
                 used,
                 status,
@@ -959,6 +962,9 @@ def closed_loop_kernel(
     command: FloatArray,
     iso_out: BoolArray,
     iso_stat: FloatArray,
+    ad_on: bool,
+    ad_freeze: float,
+    ad_state: adaptation.AdaptState,
 ) -> tuple[int, int]:
     """Samples k = 0..n_steps of eha_bringup.scenario.closed_loop.ClosedLoop.run in one compiled loop.
 
@@ -966,7 +972,9 @@ def closed_loop_kernel(
     terms f_* (n, 4) and f_active (n,) (eha_bringup.scenario.fused.fault_terms); reference (n,) r(t_k).
     Outputs (preallocated, LoopLog's fields): truth (n, 5), measured (n, 4), valid_out (n, 4), injected (n,),
     est (n, 6, NaN-filled), flag_out (n,), feedback (n,), source (n,) codes, command (n,), iso_out (n, 4)
-    isolated sensors (False-filled), iso_stat (n, 4) isolation statistics (NaN-filled).
+    isolated sensors (False-filled), iso_stat (n, 4) isolation statistics (NaN-filled). ad_on: the online
+    parameter estimate runs (IsolatingObserver._adapt, eha_observer.adaptation), its state ad_state (updated
+    in place, p_obs rewritten with the factors), ad_freeze its freeze_ratio.
     Returns (status, k): STATUS_OK, or the failure and the sample it happened at.
     """
     n = n_steps + 1
@@ -1005,6 +1013,9 @@ def closed_loop_kernel(
     u_prev = 0.0
     fw = observer_scratch()
     bw = bank_scratch()
+    aw = adaptation.adapt_workspace(p_obs.shape[0])
+    X_prev = np.zeros(NXA)
+    Ps_prev = np.zeros((NXA, NXA))
     pws, pM, pJ, ppiv = workspace()
     xn = np.empty(5)
     for k in range(n):
@@ -1041,6 +1052,12 @@ def closed_loop_kernel(
         # gets the sample without the isolated pressure rows, the bank gets it whole.
         for c in range(NY):
             mvalid[c] = valid[c] and not latched[c]
+        k_before = obs_s[OS_K] if obs_s[OS_INIT] != 0 else -1
+        if ad_on:
+            for i in range(NXA):
+                X_prev[i] = X[i]
+                for j in range(NXA):
+                    Ps_prev[i, j] = Ps[i, j]
         present, flag, usable_flag, calibrating = observer_process(
             y,
             mvalid,
@@ -1071,6 +1088,40 @@ def closed_loop_kernel(
                 est[k, i] = X[i]
             flag_out[k] = flag
             x_pos = X[1]  # the estimate of sample k, before a reconfiguration replaces the observer's state
+            if ad_on:  # 2a. Online parameter estimate (IsolatingObserver._adapt).
+                if k_before >= 0 and obs_s[OS_K] == k_before + 1:
+                    freeze = stat_row[1] >= ad_freeze or stat_row[2] >= ad_freeze or stat_row[3] >= ad_freeze
+                    adaptation.adapt_step(
+                        ad_state,
+                        freeze,
+                        X_prev,
+                        Ps_prev,
+                        X,
+                        fw[4],
+                        fw[5],
+                        fw[6],
+                        y,
+                        mvalid,
+                        u_prev,
+                        0 if hold else (1 if u_prev >= 0.0 else -1),
+                        calibrating,
+                        obs_f[OF_DT],
+                        obs_i[OI_SUBSTEPS],
+                        p_obs,
+                        qs,
+                        rs,
+                        C,
+                        ebar_col,
+                        obs_i[OI_FAULT_ROW],
+                        obs_f[OF_G],
+                        limits,
+                        obs_f[OF_CAL_GATE],
+                        obs_f[OF_CAL_JUMP],
+                        obs_f[OF_CAL_DRIFT],
+                        aw,
+                    )
+                else:
+                    adaptation.reset_sensitivity(ad_state)
             # 2b. Sensor isolation (SensorIsolator.step).
             isolator_step(
                 obs_s[OS_K],
@@ -1087,6 +1138,7 @@ def closed_loop_kernel(
                 C,
                 ebar_col,
                 limits,
+                ad_state[4],
                 obs_f,
                 obs_i,
                 iso_f,

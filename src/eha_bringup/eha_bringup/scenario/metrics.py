@@ -175,7 +175,9 @@ def isolation_figures(
 
     An isolation event is a rising edge of a sensor's column (set at the first sample counts). It is right
     when a fault of that sensor is active then (start <= t < end + grace_s), wrong otherwise. The delay is
-    that of the earliest fault: its sensor's first isolation at or after its start, minus the start.
+    that of the earliest fault: its sensor's first isolation event (rising edge) at or after its start, minus
+    the start. A sensor already isolated when its fault starts (wrongly, before it) has no delay (NaN): a latch
+    set by something else is no detection of the fault.
     """
     if isolated is None or isolated.size == 0:
         return IsolationFigures(None, math.nan, 0)
@@ -198,7 +200,7 @@ def isolation_figures(
     if windows:
         sensor, start, _end = min(windows, key=lambda w: w[1])
         c = SENSORS.index(sensor)
-        hits = np.flatnonzero(iso[:, c] & (t >= start))
+        hits = np.flatnonzero(rise[:, c] & (t >= start))
         if hits.size:
             delay = float(t[hits[0]] - start)
     return IsolationFigures(first_sensor, delay, wrong)
