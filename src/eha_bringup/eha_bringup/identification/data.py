@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from eha_bringup.bag import cdr
-from eha_bringup.bag.reader import BagDataError, RawTopic, open_bag
+from eha_bringup.bag.reader import BagDataError, RawTopic, Segment, open_bag
 from eha_bringup.identification.errors import IdentificationDataError
 from eha_common import topics
 
@@ -34,18 +34,6 @@ READ_TOPICS: tuple[str, ...] = (*SENSOR_TOPICS, topics.APPLIED_INPUT)
 
 
 @dataclass(frozen=True)
-class Stretch:
-    """Samples start..stop-1 of a bag with every input u[start+1 .. stop-1] known."""
-
-    start: int
-    stop: int
-
-    @property
-    def n(self) -> int:
-        return self.stop - self.start
-
-
-@dataclass(frozen=True)
 class IdData:
     """One bag on the sample grid (shape (n,) or (n, 4)); see the module docstring."""
 
@@ -55,7 +43,7 @@ class IdData:
     y: FloatArray  # (n, 4) [m, Pa, Pa, Pa], NaN where missing
     voltage: FloatArray  # (n,) V applied over [t_{k-1}, t_k], NaN where unknown (and at k = 0)
     hold: BoolArray  # (n,) valves held closed over [t_{k-1}, t_k] (safe state)
-    stretches: tuple[Stretch, ...]
+    stretches: tuple[Segment, ...]  # samples start..stop-1, every input u[start+1 .. stop-1] known
 
     @property
     def n(self) -> int:
@@ -142,7 +130,7 @@ def read_id_data(path: str | Path) -> IdData:
     # A stretch k0..k1: the inputs of steps k0+1..k1 known.
     known = np.isfinite(voltage)
     known[0] = False
-    stretches: list[Stretch] = []
+    stretches: list[Segment] = []
     i = 0
     while i < n - 1:
         if not known[i + 1]:
@@ -151,7 +139,7 @@ def read_id_data(path: str | Path) -> IdData:
         start = i
         while i + 1 < n and known[i + 1]:
             i += 1
-        stretches.append(Stretch(start, i + 1))
+        stretches.append(Segment(start, i + 1))
     if not stretches:
         raise IdentificationDataError(
             f"bag '{p}': no two consecutive samples with a known applied input on {topics.APPLIED_INPUT}"
