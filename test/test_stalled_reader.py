@@ -7,8 +7,12 @@ hold whatever the machine's speed (properties, not rates: the rate and watchdog-
 without the reader are `eha bench stalled-reader`, docs/performance.md):
 
 - lockstep: the run completes its full duration, and truth, estimate, d^s, feedback, command and flag are
-  bit-identical to the in-process run (a writer that blocked would stall the ring, one that lost or
-  reordered a sample for the nodes would change the numbers);
+  bit-identical to the in-process run (a writer that reordered a sample for the nodes, or lost one for
+  good, would change the numbers; one whose publish failed on the full history would fail the plant). The
+  ring's wall-clock give-ups are made patient (graph.testing.PATIENT_LOCKSTEP, as the flood test does): on
+  a machine slowed to ~220 cycles/s a part only late by 0.3 s counted as a dropout once and changed the
+  result 5 ms after the fault, which is not what this test is about; the plant's re-publishes (parts lost
+  or late, repaired) are printed;
 - realtime: the run completes with every node alive and, once the plant has published more than
   RELIABLE_DEPTH samples (every writer's history for the reader full), none of its loop's publishes was
   refused (`publish_failures` 0 in its paced-loop status: a keep-all writer would block on the stopped reader
@@ -28,6 +32,7 @@ import numpy as np
 import pytest
 
 from eha_bringup.bench.stalled_reader import run_with_reader, status_values
+from eha_bringup.graph.testing import PATIENT_LOCKSTEP
 from eha_bringup.results.report import read_run
 from eha_bringup.scenario.closed_loop import run_inprocess
 from eha_bringup.scenario.definition import load_scenario
@@ -71,8 +76,21 @@ def private_domain(monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.mark.ros
 @pytest.mark.timeout(1800)
 def test_lockstep_run_with_a_stopped_reader_equals_the_inprocess_run(scenario, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    run = run_with_reader(scenario, "ftc_on", tmp_path / "run", mode="lockstep", duration=PAST_DEPTH_S, stall=True)
-    print(json.dumps({"lockstep_cycles_per_s": round(run.rate, 1), "rss_growth_mb": round(run.rss_growth_mb, 1)}))
+    run = run_with_reader(
+        scenario,
+        "ftc_on",
+        tmp_path / "run",
+        mode="lockstep",
+        duration=PAST_DEPTH_S,
+        stall=True,
+        overrides=PATIENT_LOCKSTEP,
+    )
+    summary = {
+        "lockstep_cycles_per_s": round(run.rate, 1),
+        "rss_growth_mb": round(run.rss_growth_mb, 1),
+        "republishes": run.republishes,
+    }
+    print(json.dumps(summary))
     assert run.reader_stopped and run.result.sim_time_s == pytest.approx(PAST_DEPTH_S)
     graph = read_run(tmp_path / "run").series
     ref = run_inprocess(scenario, "ftc_on").series()

@@ -8,10 +8,12 @@ Before: the replay started every recording at the configured rest position 0.25 
 d^s sat tens of mm off and the recommended kappa was several times the real bound. The last assertion
 shows that start (`--initial config`) still gives that wrong answer, so this test fails on the old code.
 
-Physics of the 5 % (docs/tuning.md): after a start from the recording the position estimate is the start-up
-calibration's average of 2 s of 15 mm-noise readings (0.34 mm std), which shifts d^s and the bound by as
-much; the run bag's observer started from the known rest position. The record starts at sim time >= 3 s,
-when the piston is >= 4 cm above the rest position on the 0.25-0.41 m triangle."""
+Why within 5 % (docs/tuning.md "Replay"): after its own start-up calibration the live replay takes the
+live observer's recorded x_p, v and d^s (the calibration's average of 15 mm-noise readings alone knows the
+position to 0.34 mm, which moved the recommended kappa by -6 % to +17 % with the recording's start), so its
+d^s is the run bag's on the samples both have; the bounds then differ only where the run bag's largest
+no-fault |d^s| lies before the live replay's evaluation starts. The record starts at sim time >= 3 s, when
+the piston is >= 4 cm above the rest position on the 0.25-0.41 m triangle."""
 
 from __future__ import annotations
 
@@ -78,12 +80,6 @@ def at_recommendation(doc: dict) -> list[tuple[float, bool, float]]:  # type: ig
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(
-    strict=False,
-    reason="known deviation: the recommended kappa of a mid-motion recording is within 5 % of the run bag's on "
-    "some recording starts only (measured here: -6 %, within 5 %, +17 %): the replay starts from the first "
-    "reading with velocity 0, and the transient this leaves in d^s depends on where the recording starts",
-)
 def test_tune_on_a_live_mid_motion_recording_equals_the_run_bag(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -128,6 +124,9 @@ def test_tune_on_a_live_mid_motion_recording_equals_the_run_bag(
     assert f"replay start: live: from the recording at t = {first * 1e-3:.3f} s" in live_text, live_text
     (start,) = live_doc["recordings"][0]["replay_start"]
     assert start["rule"] == "recording" and start["position_m"] == pytest.approx(float(live_rec.y[first, 0]))
+    # The live observer's estimate is in the recording: the replay took it after its calibration (2 s).
+    assert start["aligned_to_live_observer_t_s"] == pytest.approx(first * 1e-3 + 2.0, abs=2e-3), start
+    assert "are the live observer's recorded estimate" in live_text
     assert run_doc["recordings"][0]["replay_start"][0]["rule"] == "config"
 
     k_run = run_doc["best"]["recommended_kappa_m"]

@@ -18,6 +18,7 @@ from plants whose parameters differ from the nominal model the identification st
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ import pytest
 import yaml
 
 from eha_bringup.cli import main as eha_main
-from eha_bringup.graph.testing import eha, ros_env
+from eha_bringup.graph.testing import Proc, eha, ros_env
 from eha_bringup.identification.model import DEFAULT_PARAMS
 from eha_plant_sim.config import PlantParams
 
@@ -108,20 +109,24 @@ def identify(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, 
 
 @pytest.fixture(scope="module")
 def identified(bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[int, Any, Path]]:
-    """Each case identified once (exit code, JSON row, overlay), shared by the checks and the observer runs."""
-    import contextlib
-    import io
+    """Each case identified once (exit code, JSON row, overlay), shared by the checks and the observer runs.
 
+    Through the `eha identify` command, two processes at a time (the machine's two cores: the fits are
+    single-threaded compiled loops)."""
     root = tmp_path_factory.mktemp("overlays")
     out: dict[str, tuple[int, Any, Path]] = {}
-    for case in TRUTH:
-        overlay = root / f"{case}.yaml"
-        plot = ["--plot", str(root / f"{case}.png")] if case == "combined" else []
-        buf = io.StringIO()
-        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
-            rc = eha_main(["identify", "--no-progress", str(bags[case]), "-o", str(overlay), *plot])
-        lines = [ln for ln in buf.getvalue().splitlines() if ln.startswith("{")]
-        out[case] = (rc, json.loads(lines[-1]) if lines else None, overlay)
+    pending = list(TRUTH)
+    running: list[tuple[str, Proc]] = []
+    while pending or running:
+        while pending and len(running) < 2:
+            case = pending.pop(0)
+            plot = ["--plot", str(root / f"{case}.png")] if case == "combined" else []
+            args = ["identify", "--no-progress", str(bags[case]), "-o", str(root / f"{case}.yaml"), *plot]
+            running.append((case, eha(*args, env=dict(os.environ))))
+        case, proc = running.pop(0)
+        rc = proc.wait(600.0)
+        lines = [ln for ln in proc.out if ln.startswith("{")]
+        out[case] = (rc, json.loads(lines[-1]) if lines else None, root / f"{case}.yaml")
     return out
 
 

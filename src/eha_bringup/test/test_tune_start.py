@@ -86,6 +86,39 @@ def test_mid_motion_recording_is_replayed_from_its_first_reading(sine_bag: Path)
     assert np.nanmax(np.abs(old.d[no_fault])) > 3 * bound_late
 
 
+@pytest.fixture(scope="module")
+def sine_bag_with_observer(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    bag = tmp_path_factory.mktemp("start_live") / "sine_live"
+    write_closed_loop_bag(bag, duration=7.5, faults=[StepFault(name="a", start=6.5, end=7.0, value=0.1)], seed=3)
+    return bag
+
+
+def test_mid_motion_recording_continues_the_live_observer(sine_bag_with_observer: Path) -> None:
+    """With the live observer's estimate in the bag, a start from the recording takes its x_p, v and d^s once
+    its own calibration is over: d^s then continues the live one (no calibration offset, 0.34 mm std), so
+    the no-fault bound is the live run's over the same samples, whatever the recording's start."""
+    rec = read_recording(sine_bag_with_observer, 1e-3)
+    assert rec.recorded_velocity is not None and np.isfinite(rec.recorded_velocity).all()
+    cfg = ObserverConfig.from_config()
+    plant = load_plant_params("", cfg.sample_period)
+    full = sweep.replay(rec, cfg, plant)  # stamp 0: the configured start, = the live observer's d^s
+    np.testing.assert_allclose(full.d, rec.recorded_fault_estimate, rtol=0, atol=1e-9)
+    no_fault_full = (rec.t >= 5.0) & (rec.t < 6.45)
+    for cut in (CUT, CUT + 217, CUT + 1000):  # three recording starts
+        late = later_part(rec, cut)
+        rep = sweep.replay(late, cfg, plant)
+        (st,) = rep.starts
+        assert st.rule == "recording" and st.aligned_k == cfg.calibration_steps
+        k = cfg.calibration_steps
+        assert rep.d[k] == late.recorded_fault_estimate[k] and rep.position[k] == late.recorded_estimate[k]
+        after = np.arange(late.n) >= k
+        # From there the replay's d^s is the live one's to within 20 um (the covariance is the replay's own:
+        # not published), against 1.5 mm without the live estimate (test above).
+        assert np.nanmax(np.abs(rep.d[after] - full.d[cut:][after])) < 20e-6
+        same = no_fault_full[cut:] & after
+        assert np.nanmax(np.abs(rep.d[same])) == pytest.approx(np.nanmax(np.abs(full.d[cut:][same])), abs=20e-6)
+
+
 def test_recording_from_the_plant_start_replays_as_before(sine_bag: Path) -> None:
     rec = read_recording(sine_bag, 1e-3)
     cfg = ObserverConfig.from_config()

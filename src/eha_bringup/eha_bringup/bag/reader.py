@@ -581,6 +581,7 @@ class Recording:
     reference: FloatArray | None = None  # (n,) m
     recorded_fault_estimate: FloatArray | None = None  # (n,) m, d^s the live observer published
     recorded_estimate: FloatArray | None = None  # (n,) m, position estimate the live observer published
+    recorded_velocity: FloatArray | None = None  # (n,) m/s, velocity estimate the live observer published
     issues: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()  # reading notes (damaged bag, missing metadata)
     topics: dict[str, TopicInfo] = field(default_factory=dict)
@@ -786,7 +787,7 @@ def _assemble(bag: Bag, dt_ns: int, restart_gap: int, min_gap: int, require_trut
         topics.COMMAND: [("effort", topics.PUMP_MOTOR)],
         topics.TRUTH: [("position", "sensor_fault"), ("position", "piston_position")],
         topics.FAULT_ESTIMATE: [("position", "sensor_fault")],
-        topics.ESTIMATE: [("position", topics.PISTON)],
+        topics.ESTIMATE: [("position", topics.PISTON), ("velocity", topics.PISTON)],
         topics.REFERENCE: [("position", topics.PISTON)],
     }
     all_decoded = _decode_topics(
@@ -911,8 +912,9 @@ def _assemble(bag: Bag, dt_ns: int, restart_gap: int, min_gap: int, require_trut
         dec = decoded(topics.FAULT_ESTIMATE, [("position", "sensor_fault")])
         extra["recorded_fault_estimate"] = place(topics.FAULT_ESTIMATE, dec)[0] if dec.stamp.size else None
     if topics.ESTIMATE in optional:
-        dec = decoded(topics.ESTIMATE, [("position", topics.PISTON)])
+        dec = decoded(topics.ESTIMATE, [("position", topics.PISTON), ("velocity", topics.PISTON)])
         extra["recorded_estimate"] = place(topics.ESTIMATE, dec)[0] if dec.stamp.size else None
+        extra["recorded_velocity"] = place(topics.ESTIMATE, dec, 1)[0] if dec.stamp.size else None
     if topics.REFERENCE in optional:
         dec = decoded(topics.REFERENCE, [("position", topics.PISTON)])
         extra["reference"] = place(topics.REFERENCE, dec)[0] if dec.stamp.size else None

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,7 @@ class ReaderRun:
     rate: float  # lockstep: cycles per wall s; realtime: samples published per wall s
     watchdog_trips: int
     samples_published: int
+    republishes: int  # lockstep: samples the plant published again because their command was late (lost / slow)
     rss_series: dict[str, list[tuple[float, int]]]  # node executable -> (run time s, RSS bytes) readings
     reader_stopped: bool  # the reader had matched every writer and was SIGSTOPped during the run
 
@@ -164,8 +165,11 @@ def run_with_reader(
     stall: bool,
     composed: bool = False,
     progress: Callable[[float], None] | None = None,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> ReaderRun:
     """One graph run of `variant`, with the reader stopped once matched (`stall`), node RSS sampled throughout.
+
+    overrides : node -> parameter overrides of the run (run_graph), e.g. graph.testing.PATIENT_LOCKSTEP.
 
     Raises eha_bringup.errors.CommandError when the run fails or the reader never matched its writers.
     """
@@ -188,7 +192,16 @@ def run_with_reader(
             progress(t)
 
     try:
-        res = run_graph(scenario, variant, bag, mode=mode, duration=duration, composed=composed, progress=on_progress)
+        res = run_graph(
+            scenario,
+            variant,
+            bag,
+            mode=mode,
+            duration=duration,
+            composed=composed,
+            progress=on_progress,
+            overrides=overrides,
+        )
     finally:
         if reader is not None:
             reader.end()
@@ -203,6 +216,7 @@ def run_with_reader(
         rate=res.cycles_per_s if mode == "lockstep" else samples / res.wall_time_s,
         watchdog_trips=int(plant.get("watchdog_trips", "0")),
         samples_published=samples,
+        republishes=int(plant.get("republishes", "0")),
         rss_series=series,
         reader_stopped=stopped[0],
     )

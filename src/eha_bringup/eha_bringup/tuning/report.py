@@ -176,6 +176,8 @@ def replay_starts(result: TuneResult, name: str) -> list[dict[str, Any]]:
             "stamp_s": st.stamp_ns * 1e-9,
             "rule": st.rule,
             "position_m": _num(st.position) if st.rule == "recording" else None,
+            # sample time at which the replay took the live observer's state (sweep.align_to_live_observer)
+            "aligned_to_live_observer_t_s": st.aligned_t,
         }
         for st in rep.starts
     ]
@@ -187,6 +189,12 @@ def replay_start_lines(result: TuneResult) -> list[str]:
         f"replay start: {name}: from the recording at t = {st.t:.3f} s (stamp {st.stamp_ns * 1e-9:.3f} s, not the "
         f"plant's start): position = the first usable reading {st.position * 1e3:.1f} mm, pressures from their "
         "readings, velocity 0; assumes the sensor is healthy there (docs/tuning.md, --initial)"
+        + (
+            ""
+            if st.aligned_t is None
+            else f"; after the start-up calibration (t = {st.aligned_t:.3f} s) x_p, v and d^s "
+            "are the live observer's recorded estimate"
+        )
         for name, rep in next(iter(result.replays.values())).items()
         for st in rep.starts
         if st.rule == "recording"

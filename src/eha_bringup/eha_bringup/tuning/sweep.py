@@ -53,6 +53,9 @@ from eha_observer.config import DetectorConfig, ObserverConfig
 from eha_observer.detector import detect
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.errors import ObserverError
+from eha_observer.uio import DS as DS_IDX
+from eha_observer.uio import XP as XP_IDX
+from eha_observer.uio import V as V_IDX
 from eha_plant_sim.config import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -77,13 +80,17 @@ class TuningError(EhaError):
 @dataclass(frozen=True)
 class StreamStart:
     """Where a segment's replay initialised: sample k (t s since the recording's first sample, its stamp) and
-    how (`segment_start`: 'config' or 'recording'); position = the reading x_p started from (recording)."""
+    how (`segment_start`: 'config' or 'recording'); position = the reading x_p started from (recording);
+    aligned_k = the sample at which a start from the recording took the live observer's published state
+    (`align_to_live_observer`), None when the recording has none there."""
 
     k: int
     rule: str
     t: float
     stamp_ns: int
     position: float
+    aligned_k: int | None = None
+    aligned_t: float | None = None  # s since the recording's first sample, of aligned_k
 
 
 @dataclass(frozen=True)
@@ -209,6 +216,7 @@ def replay(
     def put(k: int, e: Estimate) -> None:
         d[k], pos[k], processed[k], calibrating[k] = e.sensor_fault, e.position, True, e.calibrating
 
+    live = _live_observer_state(rec)
     for seg in rec.segments:
         obs = Ekbuio(config, plant)
         rule = segment_start(rec, seg.start, initial)
@@ -216,6 +224,7 @@ def replay(
             obs.reset(from_sensor=True)  # x_p from the first usable reading, not the configured rest position
         weights = _trace_weights(obs)
         start: int | None = None  # first sample of the current stream
+        align: int | None = None  # sample at which to take the live observer's state (start from the recording)
         i = seg.start
         while i < seg.stop:
             if not obs.initialized:  # the node tries every sample until the position reading is usable
@@ -223,6 +232,8 @@ def replay(
                     put(i, obs.step(y[i], valid[i], float(u_prev[i])))
                     start = i
                     starts.append(StreamStart(i, rule, float(rec.t[i]), int(rec.stamp_ns[i]), float(y[i, 0])))
+                    if rule == "recording" and live is not None:
+                        align = _first_live_sample(live, i + config.calibration_steps, seg.stop)
                 except ObserverError:
                     pass  # no usable position on this sample: not processed (the node's init_skipped)
                 i += 1
@@ -230,6 +241,8 @@ def replay(
                     progress(1)
                 continue
             j = min(i + CHUNK, seg.stop)
+            if align is not None and i <= align < j:
+                j = align + 1  # the chunk ends at the alignment sample
             snapshot = copy.deepcopy(obs)
             try:
                 res = obs.run(y[i:j], u_prev[i:j], valid[i:j])
@@ -264,12 +277,62 @@ def replay(
                 pos[i:j] = res.state[:, 1]
                 processed[i:j] = True
                 calibrating[i:j] = res.calibrating
+            if align is not None and j == align + 1:
+                if live is not None and processed[align] and obs.initialized:
+                    d[align], pos[align] = align_to_live_observer(obs, live, align)
+                    starts[-1] = replace(starts[-1], aligned_k=align, aligned_t=float(rec.t[align]))
+                align = None
             if progress is not None:
                 progress(j - i)
             i = j
         if start is not None:
             streams.append((start, seg.stop))
     return Replay(d, pos, processed, calibrating, tuple(streams), tuple(failures), tuple(starts))
+
+
+@dataclass(frozen=True)
+class LiveObserverState:
+    """The live observer's published estimate in a recording, (n,) each, NaN where not recorded:
+    position x_p [m] and velocity v [m/s] (/eha/observer/estimate), d^s [m] (/eha/observer/sensor_fault)."""
+
+    position: FloatArray
+    velocity: FloatArray
+    sensor_fault: FloatArray
+
+
+def _live_observer_state(rec: Recording) -> LiveObserverState | None:
+    """The recording's live observer estimate, or None when it holds no position estimate or no d^s."""
+    if rec.recorded_estimate is None or rec.recorded_fault_estimate is None:
+        return None
+    velocity = rec.recorded_velocity if rec.recorded_velocity is not None else np.full(rec.n, np.nan)
+    return LiveObserverState(rec.recorded_estimate, velocity, rec.recorded_fault_estimate)
+
+
+def _first_live_sample(live: LiveObserverState, lo: int, hi: int) -> int | None:
+    """First sample in [lo, hi) with a finite live position estimate and d^s (None if there is none)."""
+    ok = np.isfinite(live.position[lo:hi]) & np.isfinite(live.sensor_fault[lo:hi])
+    idx = np.flatnonzero(ok)
+    return lo + int(idx[0]) if idx.size else None
+
+
+def align_to_live_observer(obs: Ekbuio, live: LiveObserverState, k: int) -> tuple[float, float]:
+    """Replace x_p, d^s (and v where recorded) of the replay's X_{k|k} by the live observer's (d^s, x_p).
+
+    Why: a replay started from the recording knows the position only from its start-up calibration's
+    average of noisy readings (0.34 mm std for 2 s at 15 mm noise), which shifts d^s, the no-fault bound
+    and so the recommended kappa by as much, differently for every recording start. The live observer
+    that ran with the recording started from the known rest position and holds the absolute reference:
+    once the replay's own calibration is over (its covariance has the post-calibration shape), taking
+    the live x_p and d^s continues the live observer's d^s instead of opening a second, offset one.
+    The pressures stay the replay's (their readings pin them within a sample period), and so does the
+    covariance (not published).
+    """
+    X, Ps = obs.scaled_state()
+    X[XP_IDX], X[DS_IDX] = live.position[k], live.sensor_fault[k]
+    if math.isfinite(float(live.velocity[k])):
+        X[V_IDX] = live.velocity[k]
+    obs.load_state(X, Ps)
+    return float(X[DS_IDX]), float(X[XP_IDX])
 
 
 # ---- labels ----------------------------------------------------------------------------------------
