@@ -5,6 +5,7 @@ in-process run)."""
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -57,7 +58,10 @@ def test_play_refuses_a_live_graph_and_plays_under_a_namespace(tmp_path: Path, m
     assert res.ok, res.logs
     refused, replay = procs
     assert refused.wait(60) == 2, refused.text()
-    assert "refused" in refused.text() and "/plant_sim" in refused.text(), refused.text()
+    # It names a live publisher of a topic it would play: whichever ring node its discovery saw first (the
+    # plant's sensors or the controller's command; under load the controller was seen first).
+    assert "refused" in refused.text(), refused.text()
+    assert re.search(r"\(/eha/\S+ by /(plant_sim|controller|observer|ftc_switch)\b", refused.text()), refused.text()
     assert replay.wait(120) == 0, replay.text()
     assert "playing" in replay.text(), replay.text()
     # The live run saw nothing of the replay.
