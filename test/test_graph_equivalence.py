@@ -5,6 +5,7 @@ run of the same cores with the same seed, to 1e-9 (in fact bit for bit: messages
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -63,7 +64,14 @@ def spawned_envs(monkeypatch: pytest.MonkeyPatch) -> dict[str, dict[str, str]]:
     def spy(self: NodeProcess, env: Mapping[str, str]) -> None:
         start(self, env)
         assert self.popen is not None
-        raw = Path(f"/proc/{self.popen.pid}/environ").read_bytes()
+        # /proc/<pid>/environ reads empty for a moment while the entry point's interpreter execs (seen once
+        # on a loaded machine): read until it holds something, for at most 5 s.
+        deadline = time.monotonic() + 5.0
+        raw = b""
+        while not raw and time.monotonic() < deadline:
+            raw = Path(f"/proc/{self.popen.pid}/environ").read_bytes()
+            if not raw:
+                time.sleep(0.01)
         seen[self.name] = dict(item.decode().partition("=")[::2] for item in raw.split(b"\0") if item)
 
     monkeypatch.setattr(NodeProcess, "start", spy)

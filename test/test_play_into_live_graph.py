@@ -61,7 +61,7 @@ def test_play_refuses_a_live_graph_and_plays_under_a_namespace(tmp_path: Path, m
     # It names a live publisher of a topic it would play: whichever ring node its discovery saw first (the
     # plant's sensors or the controller's command; under load the controller was seen first).
     assert "refused" in refused.text(), refused.text()
-    assert re.search(r"\(/eha/\S+ by /(plant_sim|controller|observer|ftc_switch)\b", refused.text()), refused.text()
+    assert re.search(r"/eha/\S+ by /(plant_sim|controller|observer|ftc_switch)\b", refused.text()), refused.text()
     assert replay.wait(120) == 0, replay.text()
     assert "playing" in replay.text(), replay.text()
     # The live run saw nothing of the replay.

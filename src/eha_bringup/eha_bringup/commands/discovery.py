@@ -46,9 +46,12 @@ def settle(
     picture: Callable[[], tuple[Hashable, bool]],
     spin_time: float,
     settle_s: float = SETTLE_S,
+    found: Callable[[], bool] | None = None,
 ) -> float:
     """Spin `spin_time` s, then until `picture()` is unchanged for `settle_s` and complete, at most
-    `spin_time` more (module docstring); returns the seconds spent."""
+    `spin_time` more (module docstring); returns the seconds spent. `found`: what the caller asked for is
+    on the graph; while it is not, a settled picture does not end the wait early (a named topic that
+    discovery has not reached yet on a loaded machine), only the 2 x spin_time ceiling does."""
     if not spin_time >= 0:  # NaN too
         raise ValueError(f"--spin-time must be >= 0 s, got {spin_time}")
     start = time.monotonic()
@@ -59,7 +62,7 @@ def settle(
         elapsed = now - start
         if elapsed >= 2 * spin_time:
             break
-        if elapsed >= spin_time and now - changed >= settle_s and not unnamed:
+        if elapsed >= spin_time and now - changed >= settle_s and not unnamed and (found is None or found()):
             break
         if spin_time == 0:
             break

@@ -65,12 +65,19 @@ def _spin_time(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _discover(s: Any, spin_time: float, topic: str | None = None) -> None:
+def _discover(s: Any, spin_time: float, topic: str | None = None, wait_for_topic: bool = False) -> float:
+    """Discovery settles (commands.discovery.settle); `wait_for_topic`: a settled picture without `topic`
+    keeps waiting up to the 2 x spin_time ceiling. Returns the seconds spent."""
     from eha_bringup.commands.discovery import graph_picture, settle
 
     if not spin_time >= 0:
         raise CommandError(f"--spin-time must be >= 0 s, got {spin_time}")
-    settle(lambda t: s.executor.spin_once(timeout_sec=t), lambda: graph_picture(s.node, topic), spin_time)
+    found = None
+    if wait_for_topic and topic is not None:
+        found = lambda: topic in dict(s.node.get_topic_names_and_types())  # noqa: E731
+    return settle(
+        lambda t: s.executor.spin_once(timeout_sec=t), lambda: graph_picture(s.node, topic), spin_time, found=found
+    )
 
 
 def _topic(name: str) -> str:
@@ -206,7 +213,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
     topic = _topic(args.topic)
     with graph_session("topic") as s:
-        _discover(s, args.spin_time, topic)
+        spent = _discover(s, args.spin_time, topic, wait_for_topic=True)
         known = dict(s.node.get_topic_names_and_types())
         types = known.get(topic)
         if types is None:
@@ -215,7 +222,7 @@ def cmd_info(args: argparse.Namespace) -> int:
             close = difflib.get_close_matches(topic, list(known), n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             raise CommandError(
-                f"unknown topic '{topic}' (not on the graph after {args.spin_time:g} s of discovery{hint}; a "
+                f"unknown topic '{topic}' (not on the graph after {spent:.1f} s of discovery{hint}; a "
                 "graph that is still starting may need a longer --spin-time)"
             )
         own = s.node.get_name()

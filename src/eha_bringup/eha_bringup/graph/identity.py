@@ -30,9 +30,10 @@ PREFLIGHT_MIN_S = 2.0  # s: how long an empty domain is watched before it counts
 PREFLIGHT_SETTLE_S = 0.5  # s: an empty domain counts as free once its (empty) picture held this long
 # s: a graph found is reported once its picture held this long, or at once when it is complete (a runner and
 # the four ring nodes): under load a live graph's nodes are discovered one by one over seconds, and a report
-# of the first one alone would not name the run
-PREFLIGHT_FOUND_SETTLE_S = 1.5
-PREFLIGHT_MAX_S = 4.0  # s: the ceiling of the whole check
+# of the first one alone would not name the run (1.5 s was too short once on a loaded machine: three ring
+# nodes reported, neither the plant nor the runner yet). Only the refusal path waits for it.
+PREFLIGHT_FOUND_SETTLE_S = 3.0
+PREFLIGHT_MAX_S = 6.0  # s: the ceiling of the whole check
 
 
 def new_run_id() -> str:

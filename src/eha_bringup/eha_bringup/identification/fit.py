@@ -9,10 +9,11 @@ estimate is the maximum-likelihood one for white Gaussian sensor noise (Ljung 19
 error cannot grow without bound as in single shooting (Bock & Plitt 1984). Every fourth window is held out:
 after the fit only its node state is fitted (parameters fixed) and the NRMSE per channel computed there.
 
-Standard errors: cov(theta) = s^2 (J_theta^T (I - P_Z) J_theta)^-1 with J the Jacobian of the weighted
-residuals, P_Z the projection onto the node-state columns (the node states are eliminated, not ignored)
-and s^2 the residual variance. A parameter the data do not determine (zero sensitivity, a numerically
-singular direction, a correlation with another beyond `max_correlation`) is fixed at its base value and
+Standard errors: cov(theta) = s^2 (J_theta^T (I - P_Z) J_theta)^-1 with J the (central-difference) Jacobian
+of the weighted residuals at the solution, P_Z the projection onto the node-state columns (the node states
+are eliminated, not ignored) and s^2 the residual variance. A parameter the data do not determine (zero
+sensitivity, a numerically singular direction, a correlation with another beyond `max_correlation`) is fixed
+at its base value and
 named with the reason, and the others are fitted again without it. A parameter determined, but with a
 relative standard error above `max_rel_std_error`, stays free (fixing it at a base value that is off would
 bias the others) and is named "poorly determined" with its estimate. The windows are simulated with
@@ -181,7 +182,10 @@ class _Problem:
         p = self.param.packed(theta)
         return np.concatenate(list(_pool().map(lambda i: self._window_res(i, p, z[i]), range(len(self.windows)))))
 
-    def jacobian(self, x: FloatArray, r0: FloatArray) -> FloatArray:
+    def jacobian(self, x: FloatArray, r0: FloatArray, central: bool = False) -> FloatArray:
+        """Finite-difference Jacobian of the weighted residuals at x (r0 = residuals(x)): forward differences
+        (what steers the solver), or central ones (`central`: error O(h^2) instead of O(h), twice the
+        simulations; what the standard errors and the identifiability decision use, `_solve`)."""
         theta, z = self.split(x)
         nz = 4 * len(self.windows)
         J = np.zeros((self.n_res, self.m + nz))
@@ -189,18 +193,30 @@ class _Problem:
             h = _FD_REL * max(1.0, abs(theta[j]))
             th = theta.copy()
             th[j] += h
-            J[:, j] = (self.residuals(np.concatenate([th, z.reshape(-1)])) - r0) / h
+            up = self.residuals(np.concatenate([th, z.reshape(-1)]))
+            if central:
+                th[j] -= 2.0 * h
+                J[:, j] = (up - self.residuals(np.concatenate([th, z.reshape(-1)]))) / (2.0 * h)
+            else:
+                J[:, j] = (up - r0) / h
         # Node states: window i's state moves only window i's rows, so one simulation of all windows gives
         # the column of component c of every window at once (Curtis, Powell & Reid 1974 grouping).
         p = self.param.packed(theta)
         for c in range(4):
-            zz = z.copy()
             hs = _FD_REL * np.maximum(1.0, np.abs(z[:, c]))
+            zz = z.copy()
             zz[:, c] += hs
-            cols = _pool().map(lambda i, zz=zz: self._window_res(i, p, zz[i]), range(len(self.windows)))
+            cols = list(_pool().map(lambda i, zz=zz: self._window_res(i, p, zz[i]), range(len(self.windows))))
+            if central:
+                zm = z.copy()
+                zm[:, c] -= hs
+                down = list(_pool().map(lambda i, zm=zm: self._window_res(i, p, zm[i]), range(len(self.windows))))
             for i, col in enumerate(cols):
                 a, b = self.offsets[i], self.offsets[i + 1]
-                J[a:b, self.m + 4 * i + c] = (col - r0[a:b]) / hs[i]
+                if central:
+                    J[a:b, self.m + 4 * i + c] = (col - down[i]) / (2.0 * hs[i])
+                else:
+                    J[a:b, self.m + 4 * i + c] = (col - r0[a:b]) / hs[i]
         return J
 
 
@@ -376,12 +392,12 @@ def _solve(
     if progress is not None:
         progress(f"{what}: stopped after {res.nfev} evaluations, cost {float(res.cost):.6g}: {res.message}")
     x = np.asarray(res.x)
-    if "jx" in cache and np.array_equal(cache["jx"], x):
-        J = cache["J"]
-        r = np.asarray(res.fun)
-    else:
-        r = fun(x)
-        J = prob.jacobian(x, r)
+    r = np.asarray(res.fun) if "x" in cache and np.array_equal(cache["x"], x) else fun(x)
+    # The standard errors and the identifiability decision take a central-difference Jacobian at the
+    # solution: the forward one steers the solver well enough, but on the simulation's valve-switch kinks
+    # it left the load's standard error a factor 3 apart (1.25 vs 3.98 N) between two solutions that differ
+    # only by the BLAS thread count's rounding, one of them 4.4 standard errors from the truth.
+    J = prob.jacobian(x, r, central=True)
     return x, r, J, count[0]
 
 
