@@ -348,8 +348,8 @@ def _solve(
     first: tuple[FloatArray, FloatArray] | None = None,
     ftol: float = 1e-5,
     xtol: float = 1e-6,
-) -> tuple[FloatArray, FloatArray, FloatArray, int]:
-    """least_squares (trust-region reflective, bounds) with our Jacobian; returns (x, residuals, J, iterations).
+) -> tuple[FloatArray, FloatArray, int]:
+    """least_squares (trust-region reflective, bounds) with our Jacobian; returns (x, residuals, iterations).
 
     first : (residuals, J) already computed at x0 (the start-point assessment), used instead of recomputing.
     """
@@ -393,12 +393,7 @@ def _solve(
         progress(f"{what}: stopped after {res.nfev} evaluations, cost {float(res.cost):.6g}: {res.message}")
     x = np.asarray(res.x)
     r = np.asarray(res.fun) if "x" in cache and np.array_equal(cache["x"], x) else fun(x)
-    # The standard errors and the identifiability decision take a central-difference Jacobian at the
-    # solution: the forward one steers the solver well enough, but on the simulation's valve-switch kinks
-    # it left the load's standard error a factor 3 apart (1.25 vs 3.98 N) between two solutions that differ
-    # only by the BLAS thread count's rounding, one of them 4.4 standard errors from the truth.
-    J = prob.jacobian(x, r, central=True)
-    return x, r, J, count[0]
+    return x, r, count[0]
 
 
 def _nrmse(pairs: Sequence[tuple[FloatArray, FloatArray]]) -> dict[str, float]:
@@ -482,9 +477,14 @@ def identify(
         if first is not None and not active.all():
             keep = np.concatenate([active, np.ones(z.size, dtype=np.bool_)])
             first = (first[0], first[1][:, keep])
-        xs, r, J, its = _solve(
+        xs, r, its = _solve(
             sprob, np.clip(x0, lo, hi), lo, hi, progress, "fit", opts.max_iterations, first, opts.ftol, opts.xtol
         )
+        # The standard errors and the identifiability decision take a central-difference Jacobian at the
+        # solution: the forward one steers the solver well enough, but on the simulation's valve-switch kinks
+        # it left the load's standard error a factor 3 apart (1.25 vs 3.98 N) between two solutions that
+        # differ only by the BLAS thread count's rounding, one of them 4.4 standard errors from the truth.
+        J = sprob.jacobian(xs, r, central=True)
         first = None
         iterations += its
         theta = theta.copy()
@@ -527,7 +527,7 @@ def identify(
         for pp in (final, base):
             fixed = Parametrisation(pp, (), np.zeros(0), np.zeros(0), np.zeros(0))
             hp = _Problem([w], fixed, sigma, opts.substeps, False, np.zeros(0))
-            zx, _r, _J, _its = _solve(hp, _initial_node(w), np.full(4, -np.inf), np.full(4, np.inf), None, "", 20)
+            zx, _r, _its = _solve(hp, _initial_node(w), np.full(4, -np.inf), np.full(4, np.inf), None, "", 20)
             x0s = np.zeros(5)
             x0s[1:] = zx * _NODE_SCALE
             sims.append(simulate_outputs(x0s, w.voltage, w.modes, w.dt, opts.substeps, pp.to_array()))
