@@ -185,7 +185,7 @@ class _Problem:
     def jacobian(self, x: FloatArray, r0: FloatArray, central: bool = False) -> FloatArray:
         """Finite-difference Jacobian of the weighted residuals at x (r0 = residuals(x)): forward differences
         (what steers the solver), or central ones (`central`: error O(h^2) instead of O(h), twice the
-        simulations; what the standard errors and the identifiability decision use, `_solve`)."""
+        simulations; what the standard errors and the identifiability decision use, `identify`)."""
         theta, z = self.split(x)
         nz = 4 * len(self.windows)
         J = np.zeros((self.n_res, self.m + nz))
