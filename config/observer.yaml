@@ -47,6 +47,7 @@ observer:
       variance_ratio: 0.25        #          variance of a frozen / attenuated output over the healthy one
       variance_threshold: 25.0    #          variance-collapse CUSUM threshold (log-likelihood ratio)
       dropout_samples: 20         # samples  no usable reading this long: the sensor is isolated
+      pressure_process_noise: 3.0e+12  # Pa^2/s bank members' Q on P1, Ph, Pr (0.55 bar per 1 ms step): model uncertainty (docs/observer.md "Model mismatch")
     adaptation:                   # docs/observer.md "Model mismatch": online effective-parameter factors (Ljung 1979 RPEM)
       enabled: false              #          estimate them and feed the observer's and the bank's model (off: see docs/observer.md)
       bulk_modulus_std: 0.3       #          prior std of the effective bulk-modulus factor (0 = not estimated)

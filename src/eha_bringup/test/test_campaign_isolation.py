@@ -27,7 +27,9 @@ from eha_bringup.scenario.metrics import RunSeries
 DT = 1e-3
 DURATION = 6.0
 ONSET = 4.5
-BETA = 0.6  # bulk modulus scale: the observer (nominal model) isolates healthy sensors on this plant
+BETA = 0.6  # bulk modulus scale: the seed's bank (members with the main observer's Q) isolates healthy sensors here
+# The campaign and its reference run the seed's bank (isolation.pressure_process_noise 0): a setting known to
+# accuse healthy sensors on this plant, so the wrong-isolation columns and intervals are checked on counts > 0.
 
 TINY = f"""
 campaign: {{duration: {DURATION}, seed: 3, mismatch_design: one_at_a_time}}
@@ -40,6 +42,7 @@ mismatch:
 references: {{sine: {{type: sine}}}}
 ftc: [true]
 detector: {{kappa: [0.02, 0.03, 0.05], persistence: [1]}}
+params: {{observer: {{isolation.pressure_process_noise: 0.0}}}}
 """
 
 
@@ -85,6 +88,9 @@ ftc_switch:
 controller:
   ros__parameters:
     reference: {{type: sine}}
+observer:
+  ros__parameters:
+    isolation: {{pressure_process_noise: 0.0}}
 """
     p = root / "reference.yaml"
     p.write_text(text)
@@ -123,9 +129,8 @@ def test_table_isolation_columns_equal_eha_run_no_ros(campaign: dict[str, Any]) 
     # The P1 step on the nominal plant is isolated, on P1, with no wrong isolation (docs/faults.md).
     nominal_p1 = int(np.flatnonzero((runs["fault_class"] == "p1_step") & (runs["mismatch_case"] == "nominal"))[0])
     assert runs["isolated_sensor"][nominal_p1] == "p1" and runs["wrong_isolations"][nominal_p1] == 0
-    # Issue 25: the nominal-model observer accuses healthy sensors on the 0.6 x bulk-modulus plant; the
-    # campaign must show it (if the diagnosis is fixed one day this stays a valid check of the columns above,
-    # but this line then needs a plant it still fails on to keep the interval test below non-trivial).
+    # The seed's bank accuses healthy sensors on the 0.6 x bulk-modulus plant (issue 25): the campaign must
+    # show it, and the interval test below is non-trivial.
     assert seen_wrong > 0
 
 

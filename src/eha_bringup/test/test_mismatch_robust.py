@@ -129,9 +129,11 @@ def test_no_healthy_sensor_accused_under_mismatch(case: str) -> None:
         params, seconds = _sine_params(HANDLED[case], seed, ON, 30.0)
         flags, isolations = _counts(run_fused_params(params, seconds))
         assert (flags, isolations) == (0, 0), (case, seed)
-    params, seconds = _sine_params(HANDLED[case], 1, {"adaptation.enabled": False}, 30.0)
+    # The control: the seed's bank (members with the main observer's Q, no estimate) accuses a sensor here.
+    seed_bank = {"adaptation.enabled": False, "isolation.pressure_process_noise": 0.0}
+    params, seconds = _sine_params(HANDLED[case], 1, seed_bank, 30.0)
     _flags, isolations = _counts(run_fused_params(params, seconds))
-    assert isolations > 0, "without the estimate the nominal observer must accuse a sensor here"
+    assert isolations > 0, "the seed's bank on the nominal model must accuse a sensor here"
 
 
 @pytest.mark.parametrize(

@@ -27,8 +27,13 @@ log-likelihood-ratio units:
         g+_k = max(0, g+_{k-1} + delta zc_k - delta^2 / 2),  g-_k = max(0, g-_{k-1} - delta zc_k - delta^2 / 2)
     (Huber-type robust CUSUM: one sample adds at most delta c - delta^2/2, so an alarm needs a persistent
     deviation; a short model mismatch, e.g. one sample predicted with the wrong input, is not a sensor fault)
-    variance collapse to lambda (frozen or attenuated output) on the whitened increments e_k = (z_k - z_{k-1})/sqrt 2:
+    variance collapse to lambda (frozen or attenuated output) on the increments of the residual in sensor-noise
+    units, zn_k = (y_c - C_c X_{k|k-1}) / sqrt(R_c), e_k = (zn_k - zn_{k-1}) / sqrt 2:
         gv_k = max(0, gv_{k-1} - ln(lambda) / 2 - e_k^2 (1/lambda - 1) / 2)
+    (the difference cancels the slowly varying prediction error and keeps the sensor's own noise, so e_k has
+    variance >= 1 for a healthy sensor whatever the member's state uncertainty; whitened by sqrt(C P C^T + R)
+    instead, the increments of a member's prediction of its blind row had a std of 0.91-0.94 and the
+    collapse test drifted towards its threshold on a healthy sensor)
 
 alarm_{i,c} = g+ > h_mean or g- > h_mean or gv > h_var. A missing row leaves its statistics unchanged.
 A row is consistent when all three statistics are at most `consistency` times their thresholds.
@@ -115,6 +120,7 @@ def bank_step(
     cal_drift: float,
     mv: FloatArray,
     z: FloatArray,
+    zn: FloatArray,
     used: np.ndarray,
     status: IntArray,
     bw: BankWorkspace,
@@ -125,7 +131,8 @@ def bank_step(
     the other inputs as kernels.step (the start-up calibration bounds included, so a member is the main
     observer without its rows, calibration and all); mv (4,) the model variance of each row (scaled units,
     eha_observer.adaptation; zeros without adaptation), added to the residual's variance. Writes z (m, 4)
-    the normalised prior residuals (NaN where the row is unusable), used (4,) the usable rows of y_k and
+    the normalised prior residuals (NaN where the row is unusable), zn (m, 4) the same residuals in
+    sensor-noise units r / sqrt(R_c) (the variance test's input), used (4,) the usable rows of y_k and
     status (m,) the kernels status of each member (a failed member keeps its state); bw is the caller's
     `bank_workspace()`, kept across steps.
     """
@@ -142,6 +149,7 @@ def bank_step(
         status[i] = STATUS_OK
         for c in range(NYM):
             z[i, c] = math.nan
+            zn[i, c] = math.nan
         st = predict_into(Xb[i], Psb[i], voltage, mode, dt, substeps, p, qs, False, Xp, Pp, w)  # as kernels.step
         if st != STATUS_OK:
             status[i] = st
@@ -156,6 +164,7 @@ def bank_step(
                 for t in range(NXA):
                     s += C[c, j] * Pp[j, t] * C[c, t]
             z[i, c] = r / math.sqrt(s) if s > 0.0 else math.nan
+            zn[i, c] = r / math.sqrt(rs[c]) if rs[c] > 0.0 else math.nan
         for c in range(NYM):
             mask[c] = used[c] and not blind[i, c]
         _nis, _dof, st = update_into(
@@ -173,7 +182,8 @@ def bank_step(
 @njit_noalloc
 def cusum_update(
     z: FloatArray,
-    z_prev: FloatArray,
+    zn: FloatArray,
+    zn_prev: FloatArray,
     g_pos: FloatArray,
     g_neg: FloatArray,
     g_var: FloatArray,
@@ -182,9 +192,10 @@ def cusum_update(
     log_lambda: float,
     inv_lambda: float,
 ) -> None:
-    """Advance the CUSUM statistics (m, 4) in place with the residuals z (m, 4) (module docstring).
+    """Advance the CUSUM statistics (m, 4) in place with the residuals z (m, 4) and, for the variance test,
+    zn (m, 4) (bank_step; module docstring).
 
-    z_prev (m, 4) holds the last finite residual of each row (NaN before the first); a NaN z leaves the row's
+    zn_prev (m, 4) holds the last finite zn of each row (NaN before the first); a NaN z leaves the row's
     statistics unchanged. Row 0 (position) is skipped: the position sensor is tested through d^s.
     """
     m = z.shape[0]
@@ -199,12 +210,13 @@ def cusum_update(
             g_pos[i, c] = a if a > 0.0 else 0.0
             b = g_neg[i, c] - delta * zc - half_d2
             g_neg[i, c] = b if b > 0.0 else 0.0
-            zp = z_prev[i, c]
-            if math.isfinite(zp):
-                e2 = 0.5 * (zi - zp) * (zi - zp)
+            zni = zn[i, c]
+            zp = zn_prev[i, c]
+            if math.isfinite(zp) and math.isfinite(zni):
+                e2 = 0.5 * (zni - zp) * (zni - zp)
                 v = g_var[i, c] - 0.5 * log_lambda - 0.5 * e2 * (inv_lambda - 1.0)
                 g_var[i, c] = v if v > 0.0 else 0.0
-            z_prev[i, c] = zi
+            zn_prev[i, c] = zni
 
 
 @njit_noalloc

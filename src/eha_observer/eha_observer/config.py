@@ -228,6 +228,15 @@ SPECS: tuple[ParamSpec, ...] = (
         1_000_000,
     ),
     ParamSpec(
+        "isolation.pressure_process_noise",
+        "double",
+        "the bank members' process noise on the three pressure states (model uncertainty of the pressure"
+        " dynamics; at least the main observer's): members follow the rows they use (docs/observer.md)",
+        "Pa^2/s",
+        0.0,
+        1e16,
+    ),
+    ParamSpec(
         "adaptation.enabled",
         "bool",
         "estimate the effective plant parameters online (factors on the nominal model) for the observer and the bank",

@@ -476,8 +476,8 @@ class Ekbuio:
         return self._X.copy(), self._Ps.copy()
 
     def load_state(self, state: FloatArray, scaled_covariance: FloatArray) -> None:
-        """Replace X_{k|k} and P_{k|k} (scaled units, as `scaled_state`) of the current sample k (reconfiguration
-        after a sensor isolation: the state of the bank member that never used the faulty sensor)."""
+        """Replace X_{k|k} and P_{k|k} (scaled units, as `scaled_state`) of the current sample k (a replay taking
+        the live observer's recorded estimate: eha_bringup.tuning.sweep.align_to_live_observer)."""
         if not self.initialized:
             raise ObserverError("load_state: the observer is not initialised")
         X = np.array(state, dtype=np.float64)

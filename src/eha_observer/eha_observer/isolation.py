@@ -19,10 +19,13 @@ after `dropout_samples` samples without a usable reading. Pressure sensor s: iso
 signature) or after `dropout_samples` samples without a usable reading; then latched until the stream
 restarts. Samples of which nothing arrived at all do not count as "without a usable reading": a gap of the
 whole sample (a realtime plant that overran, the transport) is no one sensor's fault. Reconfiguration on
-isolating pressure sensor s: the main observer and every member take the state and covariance of the member
-blind to s (never corrupted by s) and ignore row s from the next sample on, so the position estimate stays
-valid and the remaining sensors keep being tested (a second pressure fault is isolated among the rest; a
-position fault is still flagged by d^s).
+isolating pressure sensor s: the main observer keeps its state (with the seed's Q a faulty pressure reading
+hardly moves it, `SensorIsolator._isolate`), every member restarts from it, and all ignore row s from the next
+sample on, so the position estimate stays valid and the remaining sensors keep being tested (a second pressure
+fault is isolated among the rest; a position fault is still flagged by d^s). The members predict with the
+main observer's model but with the pressure dynamics' model uncertainty in their process noise
+(`member_process_noise`): with the seed's Q alone every member would be an open-loop simulation of the
+pressures, the three the same to the last digit (docs/observer.md "Model mismatch").
 
 `IsolatingObserver` wraps SupervisedObserver + SensorIsolator for the node and the in-process runner: the same
 calls in the same order, so both give the same numbers.
@@ -38,7 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from eha_observer import adaptation, bank
+from eha_observer import adaptation, bank, kernels
 from eha_observer.adaptation import AdaptationConfig, ParameterAdapter
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.errors import ObserverConfigError
@@ -75,6 +78,8 @@ class IsolationConfig:
     variance_ratio : lambda of the variance-collapse CUSUM (variance of a frozen / attenuated output over R)
     variance_threshold : h of the variance-collapse CUSUM (log-likelihood ratio)
     dropout_samples : consecutive samples without a usable reading that isolate a sensor
+    pressure_process_noise : Pa^2/s, the members' process noise on the three pressure states (at least the
+        main observer's): the model uncertainty of the pressure dynamics (`member_process_noise`)
     """
 
     enabled: bool = True
@@ -85,6 +90,7 @@ class IsolationConfig:
     variance_ratio: float = 0.25
     variance_threshold: float = 25.0
     dropout_samples: int = 20
+    pressure_process_noise: float = 3.0e12
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, (bool, np.bool_)):
@@ -107,6 +113,9 @@ class IsolationConfig:
                 f"parameters 'isolation.mean_shift' = {self.mean_shift!r} and 'isolation.residual_clip' = "
                 f"{self.residual_clip!r}: need mean_shift < 2 residual_clip, or no clipped residual can raise an alarm"
             )
+        q = self.pressure_process_noise
+        if not (isinstance(q, (int, float)) and math.isfinite(q) and q >= 0.0):
+            raise ObserverConfigError(f"parameter 'isolation.pressure_process_noise' = {q!r} must be finite and >= 0")
         d = self.dropout_samples
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
             raise ObserverConfigError(f"parameter 'isolation.dropout_samples' = {d!r} must be an integer >= 1")
@@ -125,7 +134,31 @@ class IsolationConfig:
             variance_ratio=float(values["isolation.variance_ratio"]),
             variance_threshold=float(values["isolation.variance_threshold"]),
             dropout_samples=int(values["isolation.dropout_samples"]),
+            pressure_process_noise=float(values["isolation.pressure_process_noise"]),
         )
+
+
+PRESSURE_STATES: tuple[int, ...] = (2, 3, 4)  # P1, Ph, Pr in X = [v, x_p, P1, Ph, Pr, d^s] (eha_observer.uio)
+
+
+def member_process_noise(qs: FloatArray, config: IsolationConfig, out: FloatArray | None = None) -> FloatArray:
+    """The bank members' Q_c^a diagonal (6,), scaled units as `qs` (kernels): the main observer's `qs`, with
+    each pressure entry raised to at least `config.pressure_process_noise` (Pa^2/s, scaled by STATE_SCALE^2).
+
+    Why (docs/observer.md "Model mismatch"): with the seed's Q the pressure states are trusted to the model
+    (prior std ~0.001 bar against 2 bar sensor noise), so every member is an open-loop simulation of the
+    pressures: the three members' residuals are the same to the last digit, blind or not, and a common-mode
+    model error (bulk modulus, friction, load) that shows on one row first is taken for that sensor's fault.
+    With the pressure dynamics' model uncertainty in Q, a member follows the rows it uses and predicts its
+    blind row from them through the model's coupling; the main observer (d^s, the seed's figures) keeps its Q.
+    """
+    res = np.array(qs, dtype=np.float64) if out is None else out
+    if out is not None:
+        res[:] = qs
+    scale2 = kernels.STATE_SCALE * kernels.STATE_SCALE
+    for i in PRESSURE_STATES:
+        res[i] = max(float(qs[i]), config.pressure_process_noise / float(scale2[i]))
+    return res
 
 
 @dataclass(frozen=True)
@@ -159,6 +192,7 @@ class SensorIsolator:
         self._gv = np.zeros((m, NY))
         self._zprev = np.full((m, NY), np.nan)
         self._z = np.full((m, NY), np.nan)
+        self._zn = np.full((m, NY), np.nan)  # the residuals in sensor-noise units (bank.bank_step)
         self._nodata = np.zeros(NY, dtype=np.int64)
         self._latched = np.zeros(NY, dtype=np.bool_)  # isolated pressure rows (position: never latched here)
         self._latched_reason = np.zeros(NY, dtype=np.int64)
@@ -168,6 +202,7 @@ class SensorIsolator:
         self._workspace = bank.bank_workspace()  # scratch of the compiled bank step, reused every sample
         self._used = np.zeros(NY, dtype=np.bool_)  # the bank step's outputs, rewritten every sample
         self._status = np.zeros(m, dtype=np.int64)
+        self._qs_members = np.zeros(6)  # the members' Q_c^a (member_process_noise), rewritten every sample
         # Model variance per row added to the residual variance (eha_observer.adaptation); the adapter's own
         # array when an IsolatingObserver runs one, else zeros.
         self.model_variance = np.zeros(NY)
@@ -248,7 +283,8 @@ class SensorIsolator:
                 self._sync(X0, P0)
                 used = observer_usable(observer, y, valid)
             else:
-                args = observer.bank_arguments()
+                dt, substeps, p, qs, rs, C, ebar, fault_row, g, limits, gate, jump, drift = observer.bank_arguments()
+                q_members = member_process_noise(qs, cfg, self._qs_members)
                 z = self._z  # rewritten whole by the bank step (NaN where a row is unusable)
                 used = self._used
                 status = self._status
@@ -261,9 +297,22 @@ class SensorIsolator:
                     float(voltage),
                     mode_for(voltage, hold),
                     est.calibrating,
-                    *args,
+                    dt,
+                    substeps,
+                    p,
+                    q_members,
+                    rs,
+                    C,
+                    ebar,
+                    fault_row,
+                    g,
+                    limits,
+                    gate,
+                    jump,
+                    drift,
                     self.model_variance,
                     z,
+                    self._zn,
                     used,
                     status,
                     self._workspace,
@@ -276,9 +325,11 @@ class SensorIsolator:
                         self._gp[failed] = self._gn[failed] = self._gv[failed] = 0.0
                         self._zprev[failed] = np.nan
                         z[failed] = np.nan
+                        self._zn[failed] = np.nan
                 log_lambda, inv_lambda = self._cusum_lambda
                 bank.cusum_update(
                     z,
+                    self._zn,
                     self._zprev,
                     self._gp,
                     self._gn,
@@ -338,13 +389,17 @@ class SensorIsolator:
         bank.count_nodata(self._nodata, used, valid)
 
     def _isolate(self, observer: Ekbuio, row: int, why: int, k: int) -> None:
-        """Latch `row` and reconfigure: main observer and members take the state of the member blind to it."""
-        i = MEMBER_ROWS.index(row)
-        X, Ps = self._Xb[i].copy(), self._Psb[i].copy()
+        """Latch `row` and reconfigure: the main observer drops the row, every member restarts from its state.
+
+        The main observer keeps its own state. With the seed's Q it trusts its pressure model (the Kalman
+        gain of a pressure reading is ~1e-6), so the few samples of a faulty reading before the isolation do
+        not move it measurably; a member's state follows the readings (`member_process_noise`) and, on a plant
+        that is not the model, is inconsistent with the main observer's model: loading it made d^s jump and
+        the position flag chatter after the isolation (hundreds of rising edges per run, rig_mismatch)."""
+        X, Ps = observer.scaled_state()
         self._latched[row] = True
         self._latched_reason[row] = why
         self.isolated_at[row] = k
-        observer.load_state(X, Ps)
         self._sync(X, Ps)
 
 

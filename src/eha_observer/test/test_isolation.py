@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -26,19 +27,21 @@ from eha_observer.testbench import simulate
 from eha_plant_sim.faults import GainFault, StuckFault
 
 
-def _reference_cusum(z: np.ndarray, delta: float, clip: float, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _reference_cusum(
+    z: np.ndarray, zn: np.ndarray, delta: float, clip: float, lam: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     gp = gn = gv = 0.0
     prev = math.nan
     out = np.zeros((z.size, 3))
-    for k, zk in enumerate(z):
+    for k, (zk, znk) in enumerate(zip(z, zn, strict=True)):
         if math.isfinite(zk):
             zc = min(max(zk, -clip), clip)
             gp = max(0.0, gp + delta * zc - delta**2 / 2)
             gn = max(0.0, gn - delta * zc - delta**2 / 2)
             if math.isfinite(prev):
-                e2 = (zk - prev) ** 2 / 2
+                e2 = (znk - prev) ** 2 / 2
                 gv = max(0.0, gv - math.log(lam) / 2 - e2 * (1 / lam - 1) / 2)
-            prev = zk
+            prev = znk
         out[k] = gp, gn, gv
     return out[:, 0], out[:, 1], out[:, 2]
 
@@ -51,15 +54,19 @@ def test_cusum_recursions_match_the_formulas() -> None:
     z[200:260, 2, 3] = 0.7  # a frozen stream
     z[300, 0, 1] = np.nan  # a missing sample
     z[350, 1, 1] = 40.0  # an outlier: clipped to 4 sigma
+    # The variance test reads the residual in sensor-noise units: here z with a slowly varying offset (a
+    # prediction error the increments cancel) and its own frozen stretch.
+    zn = 1.3 * z + np.linspace(0.0, 5.0, n)[:, None, None]
+    zn[200:260, 2, 3] = 0.9
     gp, gn, gv = (np.zeros((3, 4)) for _ in range(3))
     zprev = np.full((3, 4), np.nan)
     got = np.zeros((n, 3, 4, 3))
     for k in range(n):
-        bank.cusum_update(z[k], zprev, gp, gn, gv, 2.0, 4.0, math.log(0.1), 10.0)
+        bank.cusum_update(z[k], zn[k], zprev, gp, gn, gv, 2.0, 4.0, math.log(0.1), 10.0)
         got[k, ..., 0], got[k, ..., 1], got[k, ..., 2] = gp, gn, gv
     for i in range(3):
         for c in range(1, 4):
-            ref = _reference_cusum(z[:, i, c], 2.0, 4.0, 0.1)
+            ref = _reference_cusum(z[:, i, c], zn[:, i, c], 2.0, 4.0, 0.1)
             for j in range(3):
                 np.testing.assert_allclose(got[:, i, c, j], ref[j], rtol=1e-12, atol=1e-12)
     assert np.all(got[:, :, 0] == 0.0)  # the position row is not tested here (d^s is)
@@ -122,9 +129,15 @@ def bench_run():  # type: ignore[no-untyped-def]
 def test_a_bank_member_is_the_ekbuio_without_its_row(bench_run, row: int) -> None:  # type: ignore[no-untyped-def]
     sim = bench_run
     Y, U, V = sim.measured, sim.u_prev, sim.valid
-    ref = make_observer()
-    main = make_observer(ref.config, ref.params)
+    main = make_observer()
     iso = SensorIsolator()
+    # The member's Q: the main observer's with the pressure entries raised to the model uncertainty
+    # (isolation.member_process_noise), written out here in Pa^2/s.
+    q = list(main.config.process_noise)
+    for i in (2, 3, 4):
+        q[i] = max(q[i], iso.config.pressure_process_noise)
+    ref = make_observer(dataclasses.replace(main.config, process_noise=tuple(q)), main.params)
+    assert ref.config.process_noise[2] == 3.0e12
     kappa = FaultDetector().config.kappa
     for k in range(3000):
         e = main.step(Y[k], V[k], float(U[k]))
@@ -135,6 +148,42 @@ def test_a_bank_member_is_the_ekbuio_without_its_row(bench_run, row: int) -> Non
         member = MEMBER_ROWS.index(row)
         np.testing.assert_array_equal(iso._Xb[member], r.state)
     assert not iso.ignored.any()
+
+
+def _bank_residuals(sim, config: IsolationConfig, n: int = 3000) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """z (n, 3 members, 4 rows) of a SensorIsolator beside the main observer over the first n samples."""
+    Y, U, V = sim.measured, sim.u_prev, sim.valid
+    main = make_observer()
+    iso = SensorIsolator(config)
+    kappa = FaultDetector().config.kappa
+    out = []
+    for k in range(n):
+        e = main.step(Y[k], V[k], float(U[k]))
+        iso.step(main, e, False, Y[k], V[k], float(U[k]), kappa)
+        out.append(iso._z.copy())
+    return np.array(out)
+
+
+def test_members_follow_the_rows_they_use_with_the_pressure_model_uncertainty(bench_run) -> None:  # type: ignore[no-untyped-def]
+    """With the seed's Q alone the pressure states are the model's (prior std ~0.001 bar against 2 bar of sensor
+    noise): every member predicts every sensor the same way, blind or not, and the bank cannot tell which sensor
+    a residual belongs to. With the members' pressure process noise (isolation.pressure_process_noise) a member
+    that uses sensor s tracks it, and its residual on s differs from the blind member's prediction of s."""
+    seed_q = _bank_residuals(bench_run, IsolationConfig(pressure_process_noise=0.0))[2000:]
+    members = _bank_residuals(bench_run, IsolationConfig())[2000:]
+    for i, row in enumerate(MEMBER_ROWS):
+        others = [j for j in range(3) if j != i]
+        blind_z = seed_q[:, i, row]
+        seed_diff = [np.abs(seed_q[:, j, row] - blind_z) for j in others]
+        assert max(float(np.nanmedian(d)) for d in seed_diff) < 0.01
+        assert max(float(np.nanmax(d)) for d in seed_diff) < 0.05
+        blind_z = members[:, i, row]
+        for j in others:
+            diff = np.abs(members[:, j, row] - blind_z)
+            assert float(np.nanmedian(diff)) > 0.1, (row, j)
+    # Healthy sensors: the members' residuals stay standard normal (the filter is consistent), std within 15 %.
+    z = members[:, :, 1:].reshape(-1)
+    assert 0.85 < float(np.nanstd(z)) < 1.15
 
 
 def _isolate_run(faults, seed: int):  # type: ignore[no-untyped-def]
@@ -160,9 +209,13 @@ def test_a_stuck_pressure_sensor_is_isolated_and_the_observer_reconfigured(senso
     assert not isolated[:first].any() and not np.delete(isolated, row, axis=1).any()  # nothing else, ever
     assert rows[first][2] == (row,)
     assert fdi.isolator.ignored.tolist() == [r == row for r in range(4)]
-    # From the next sample on the main observer equals an EKBUIO that starts from the member's state at the
-    # isolation and never gets the row: the reconfiguration is "adopt the blind member, drop the row".
-    ref = blind_observer_at(sim, first, row)
+    # The reconfiguration is "keep the state, drop the row": the main observer equals an EKBUIO that got every
+    # row up to the isolation (the faulty readings included: with the seed's Q they hardly move it) and the
+    # row no more from the next sample on.
+    ref = make_observer()
+    for k in range(first + 1):
+        e = ref.step(sim.measured[k], sim.valid[k], float(sim.u_prev[k]))
+        np.testing.assert_array_equal(e.state, rows[k][0])
     for k in range(first + 1, len(rows)):
         v = sim.valid[k].copy()
         v[row] = False
@@ -170,19 +223,6 @@ def test_a_stuck_pressure_sensor_is_isolated_and_the_observer_reconfigured(senso
         np.testing.assert_array_equal(e.state, rows[k][0])
     err = np.abs(np.array([r[0][1] for r in rows]) - sim.truth[:, 1])
     assert err[first:].max() <= 0.005
-
-
-def blind_observer_at(sim, k_iso: int, row: int):  # type: ignore[no-untyped-def]
-    """An independent EKBUIO that never had the row, stepped to sample k_iso (the blind member's state)."""
-    ref = make_observer()
-    for k in range(k_iso + 1):
-        v = sim.valid[k].copy()
-        v[row] = False
-        if k == 0:
-            ref.initialize(sim.measured[0], sim.valid[0])
-        else:
-            ref.step(sim.measured[k], v, float(sim.u_prev[k]))
-    return ref
 
 
 def _gapped_run(valid):  # type: ignore[no-untyped-def]

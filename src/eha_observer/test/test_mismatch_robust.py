@@ -183,7 +183,7 @@ def test_model_variance_widens_the_bank_residual_exactly() -> None:
             blind[i, i + 1] = True
         z = np.empty((3, 4))
         bank.bank_step(
-            Xb, Psb, blind, y, np.ones(4, dtype=np.bool_), u, 1, False, *args, mv, z,
+            Xb, Psb, blind, y, np.ones(4, dtype=np.bool_), u, 1, False, *args, mv, z, np.empty((3, 4)),
             np.zeros(4, dtype=np.bool_), np.zeros(3, dtype=np.int64), bank.bank_workspace(),
         )  # fmt: skip
         outs.append(z.copy())

@@ -118,6 +118,7 @@ _OBSERVER_PARAMS = frozenset(
         "adaptation.valve_area_std",
         "isolation.consistency_ratio",
         "isolation.dropout_samples",
+        "isolation.pressure_process_noise",
         "isolation.enabled",
         "isolation.mean_shift",
         "isolation.mean_threshold",
@@ -413,6 +414,7 @@ class FusedLoop:
     def run(self, duration: float) -> LoopLog:
         """Run samples 0..N, t_N = duration (s): the same LoopLog as ClosedLoop(params).run(duration)."""
         from eha_observer import kernels as okernels
+        from eha_observer.isolation import member_process_noise
 
         loop = self.loop
         plant = loop.plant
@@ -531,6 +533,7 @@ class FusedLoop:
             ref,
             p_obs,
             obs._qs,
+            member_process_noise(obs._qs, icfg),
             obs._rs,
             obs._C,
             obs._ebar_col,

@@ -185,7 +185,7 @@ ObserverScratch = tuple[
 ]
 # (bank workspace, z (3, 4), used (4,), status (3,), reason (4,), candidates (4,)): bank.bank_step's outputs,
 # screen's reasons and the candidate rows of an isolation.
-BankScratch = tuple[bank.BankWorkspace, FloatArray, BoolArray, IntArray, IntArray, IntArray]
+BankScratch = tuple[bank.BankWorkspace, FloatArray, FloatArray, BoolArray, IntArray, IntArray, IntArray]
 
 
 @njit
@@ -205,10 +205,12 @@ def observer_scratch() -> ObserverScratch:
 
 @njit
 def bank_scratch() -> BankScratch:
-    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step`, a reason row
+    """Scratch of `isolator_step`: a `bank.bank_workspace()`, the outputs of `bank.bank_step` (z, zn, used,
+    status), a reason row
     and the candidate rows of an isolation."""
     return (
         bank.bank_workspace(),
+        np.empty((NM, NY)),
         np.empty((NM, NY)),
         np.zeros(NY, dtype=np.bool_),
         np.zeros(NM, dtype=np.int64),
@@ -574,12 +576,12 @@ def isolator_step(
     """SensorIsolator.step after the main observer's step (estimate of sample k_est, its d^s `d`, `flag`).
 
     y, valid: the sample before masking; mv (4,): the model variance of the online estimate (bank.bank_step).
-    On a pressure isolation the main observer's X, Ps (scaled) take
-    the blind member's state (SensorIsolator._isolate -> Ekbuio.load_state). Writes isolated_out (4,) and
+    On a pressure isolation the main observer's X, Ps stay and
+    every member restarts from them (SensorIsolator._isolate). Writes isolated_out (4,) and
     statistic_out (4,) (IsolationOutput.isolated / .statistic); the bank's state arrays are updated in place.
     bw: `bank_scratch()`.
     """
-    bank_w, z, used, status, reason, cand = bw
+    bank_w, z, zn, used, status, reason, cand = bw
     dropout = iso_f[IF_DROPOUT]
     for c in range(NY):
         statistic_out[c] = math.nan
@@ -614,6 +616,7 @@ def isolator_step(
                 obs_f[OF_CAL_DRIFT],
                 mv,
                 z,
+                zn,
                 used,
                 status,
                 bank_w,
@@ -630,11 +633,21 @@ def isolator_step(
                         gv[i, c] = 0.0
                         zprev[i, c] = math.nan
                         z[i, c] = math.nan
+                        zn[i, c] = math.nan
             for i in range(NM):
                 for c in range(NY):
                     zlast[i, c] = z[i, c]
             bank.cusum_update(
-                z, zprev, gp, gn, gv, iso_f[IF_MEAN_SHIFT], iso_f[IF_CLIP], iso_f[IF_LOG_LAMBDA], iso_f[IF_INV_LAMBDA]
+                z,
+                zn,
+                zprev,
+                gp,
+                gn,
+                gv,
+                iso_f[IF_MEAN_SHIFT],
+                iso_f[IF_CLIP],
+                iso_f[IF_LOG_LAMBDA],
+                iso_f[IF_INV_LAMBDA],
             )
         bank.count_nodata(nodata, used, valid)
         found, _why = bank.decide(
@@ -650,12 +663,8 @@ def isolator_step(
                 nc += 1
         for q in range(nc):  # SensorIsolator._isolate, in the candidates' order
             row = cand[q]
-            i = row - 1
             latched[row] = True
-            for j in range(NXA):  # the main observer takes the blind member's state, then every member takes it
-                X[j] = Xb[i, j]
-                for t in range(NXA):
-                    Ps[j, t] = Psb[i, j, t]
+            # the main observer keeps its state; every member restarts from it
             _isolator_sync(X, Ps, Xb, Psb, blind, latched, gp, gn, gv, zprev)
             synced[0] = True
         bank.member_statistics(gp, gn, gv, rows, iso_f[IF_MEAN_THRESHOLD], iso_f[IF_VAR_THRESHOLD], statistic_out)
@@ -936,6 +945,7 @@ def closed_loop_kernel(
     reference: FloatArray,
     p_obs: FloatArray,
     qs: FloatArray,
+    qs_members: FloatArray,
     rs: FloatArray,
     C: FloatArray,
     ebar_col: FloatArray,
@@ -1133,7 +1143,7 @@ def closed_loop_kernel(
                 u_prev,
                 hold,
                 p_obs,
-                qs,
+                qs_members,  # the members' Q (isolation.member_process_noise)
                 rs,
                 C,
                 ebar_col,
