@@ -97,15 +97,33 @@ def _sine_params(plant_overrides: dict[str, Any], seed: int, observer: dict[str,
     ],
     ids=["bulk_modulus_0.8", "bulk_modulus_1.4", "load_0.5", "load_1.5"],
 )
-def test_estimate_converges_to_the_plant(factors: dict[str, float], index: int, truth: float, tolerance: float) -> None:
+def test_estimate_converges_to_the_plant(
+    factors: dict[str, float], index: int, truth: float, tolerance: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The factor's mean over the second half of 20 s is within `tolerance` of the plant's; its value at the end
+    within 3 of its own standard errors (the random walk keeps the estimate moving by about one std: on the
+    load 1.5x plant it was 1.408 at 20 s with std 0.037, 1.437 on the mean over 10-20 s)."""
+    from eha_observer.isolation import IsolatingObserver
+
+    history: list[np.ndarray] = []
+    adapt = IsolatingObserver._adapt
+
+    def recording(self: IsolatingObserver, *args: Any, **kwargs: Any) -> None:
+        adapt(self, *args, **kwargs)
+        assert self.adapter is not None
+        history.append(np.array(self.adapter.factors))
+
+    monkeypatch.setattr(IsolatingObserver, "_adapt", recording)
     params, seconds = _sine_params(plant(**factors), 1, ON, 20.0)
     loop = ClosedLoop(params)
     loop.run(seconds)
     adapter = loop.fdi.adapter
     assert adapter is not None and adapter.names == ("bulk_modulus", "friction", "load")
-    assert abs(adapter.factors[index] - truth) <= tolerance, adapter.factors
+    late = np.array(history)[len(history) // 2 :].mean(axis=0)
+    assert abs(late[index] - truth) <= tolerance, late
     assert abs(adapter.factors[index] - truth) <= 3.0 * adapter.std[index], (adapter.factors, adapter.std)
     others = [j for j in range(3) if j != index]  # the factors of the parameters that are nominal stay near 1
+    assert np.all(np.abs(late[others] - 1.0) <= 0.1), late
     assert np.all(np.abs(adapter.factors[others] - 1.0) <= 0.1), adapter.factors
 
 

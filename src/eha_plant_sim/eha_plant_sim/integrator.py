@@ -13,8 +13,14 @@ analytic Jacobian re-evaluated at every iterate, so a kink crossed inside a step
     Y2 = x_n + h ((1 - gamma) f(Y1) + gamma f(Y2)),     x_{n+1} = Y2,    gamma = 1 - 1/sqrt(2)
 
 A stage whose Newton iteration does not converge in `_MAX_NEWTON` iterations is retried with the
-sub-step halved (down to h / 2**_MAX_HALVINGS). After each sub-step the pressures are projected onto
-[pressure_floor, inf) (cavitation, docs/model.md).
+sub-step halved (down to h / 2**_MAX_HALVINGS). If it still does not converge there, the smallest sub-step
+is solved once more by a damped Newton iteration (backtracking on the scaled residual norm, Armijo rule;
+Dennis & Schnabel 1996, sec 6.3), which converges where the full steps cycle: at a valve-mode switch
+with the piston in the stiction band, the friction law's tanh(v / eps) is so steep that full Newton steps
+jump across v = 0 and back (measured: no convergence down to h / 256, and the last iterate, v = 414 m/s,
+was taken as the sub-step's result, a state no EHA reaches). Only a sub-step that failed every full-step
+attempt goes this way, so every trajectory that converged before is unchanged bit for bit. After each
+sub-step the pressures are projected onto [pressure_floor, inf) (cavitation, docs/model.md).
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ from eha_plant_sim.model import NX, FloatArray, rhs_jac_into
 GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 _MAX_NEWTON = 12
 _MAX_HALVINGS = 8
+_MAX_DAMPED_NEWTON = 100  # iterations of the damped fallback (each may backtrack _MAX_BACKTRACKS times)
+_MAX_BACKTRACKS = 40
+_ARMIJO = 1.0e-4  # sufficient decrease of 0.5 |S^-1 G|^2 per unit step length
 _FLOOR = IDX["pressure_floor"]
 # Column scaling of the linear systems: pressures ~1e6 Pa against velocities ~0.1 m/s.
 _SCALE = np.array([1.0, 1.0, 1.0e6, 1.0e6, 1.0e6])
@@ -126,12 +135,14 @@ _W_TRIAL = 9  # a sub-step's result before acceptance
 W_JPT = 10  # the point at which J (the workspace Jacobian) was last evaluated (public: kernels.predict)
 W_FPT = 11  # f at that point
 W_KEY = 12  # [voltage, mode, 1 = the cached (point, f, J) is valid]
-_W_ROWS = 13
+_W_YT = 13  # a damped Newton step's trial iterate
+_W_GT = 14  # its residual
+_W_ROWS = 15
 
 
 @njit
 def workspace() -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
-    """Scratch arrays of the integrator kernels: (rows (13, 5), Newton matrix M (5, 5), Jacobian J (5, 5),
+    """Scratch arrays of the integrator kernels: (rows (15, 5), Newton matrix M (5, 5), Jacobian J (5, 5),
     pivots (5,)). Allocate once per loop and pass to the `*_into` kernels: no allocation per Newton step.
 
     The workspace also caches the last model evaluation: J = J(rows[W_JPT]), rows[W_FPT] = f(rows[W_JPT])
@@ -201,16 +212,23 @@ def _solve_stage_into(
     M: FloatArray,
     J: FloatArray,
     piv: np.ndarray,
+    damped: bool = False,
 ) -> bool:
     """Solve Y = x + a + hg f(Y) by Newton from Y = x + a, into y and fy = f(Y). Returns converged.
 
-    Not converged: y is the last iterate and fy f at the iterate before it (what the step keeps then)."""
+    damped: backtrack each Newton step until the scaled residual norm |S^-1 G(Y)|^2 decreases enough
+    (Armijo), with up to `_MAX_DAMPED_NEWTON` iterations (module docstring: the fallback of a sub-step that
+    no full-step iteration solved). Converged means the same in both: the full Newton increment is below
+    the tolerance. Not converged: y is the last iterate and fy f at the iterate before it (what the step
+    keeps then)."""
     g = ws[_W_G]
     b = ws[_W_B]
     z = ws[_W_Z]
     dy = ws[_W_DY]
     for i in range(NX):
         y[i] = x[i] + a[i]
+    if damped:
+        return _solve_stage_damped_into(x, a, hg, voltage, mode, p, y, fy, ws, M, J, piv)
     for _ in range(_MAX_NEWTON):
         eval_into(y, voltage, mode, p, fy, ws, J)
         for i in range(NX):
@@ -245,6 +263,101 @@ def _solve_stage_into(
     return False
 
 
+@njit_noalloc
+def _newton_increment_into(
+    y: FloatArray,
+    x: FloatArray,
+    a: FloatArray,
+    hg: float,
+    voltage: float,
+    mode: int,
+    p: FloatArray,
+    fy: FloatArray,
+    ws: FloatArray,
+    M: FloatArray,
+    J: FloatArray,
+    piv: np.ndarray,
+) -> float:
+    """fy = f(y), G = y - x - a - hg f(y) into ws[_W_G], the Newton increment dY = (I - hg J)^-1 G into
+    ws[_W_DY]; returns |S^-1 G|^2 (the merit of the damped iteration)."""
+    g = ws[_W_G]
+    b = ws[_W_B]
+    z = ws[_W_Z]
+    dy = ws[_W_DY]
+    eval_into(y, voltage, mode, p, fy, ws, J)
+    merit = 0.0
+    for i in range(NX):
+        g[i] = y[i] - x[i] - a[i] - hg * fy[i]
+        merit += (g[i] / _SCALE[i]) ** 2
+    for i in range(NX):
+        for j in range(NX):
+            M[i, j] = -hg * J[i, j] * _SCALE[j] / _SCALE[i]
+        M[i, i] += 1.0
+    lu_factor_into(M, piv)
+    for i in range(NX):
+        b[i] = g[i] / _SCALE[i]
+    lu_solve_into(M, piv, b, z)
+    for i in range(NX):
+        dy[i] = z[i] * _SCALE[i]
+    return merit
+
+
+@njit_noalloc
+def _solve_stage_damped_into(
+    x: FloatArray,
+    a: FloatArray,
+    hg: float,
+    voltage: float,
+    mode: int,
+    p: FloatArray,
+    y: FloatArray,
+    fy: FloatArray,
+    ws: FloatArray,
+    M: FloatArray,
+    J: FloatArray,
+    piv: np.ndarray,
+) -> bool:
+    """The damped Newton iteration of `_solve_stage_into` from y (already x + a): each full increment dY is
+    scaled by lam = 1, 1/2, 1/4, ... until phi(Y - lam dY) <= (1 - 2 c lam) phi(Y), phi = |S^-1 G|^2, c =
+    `_ARMIJO` (dY is a descent direction of phi: grad phi . dY = 2 phi)."""
+    dy = ws[_W_DY]
+    yt = ws[_W_YT]
+    gt = ws[_W_GT]
+    ft = ws[_W_B]  # free while the trial points are evaluated (the increment is in dy already)
+    for _ in range(_MAX_DAMPED_NEWTON):
+        merit = _newton_increment_into(y, x, a, hg, voltage, mode, p, fy, ws, M, J, piv)
+        done = True
+        for i in range(NX):
+            if abs(dy[i]) > _ATOL[i] + _RTOL * abs(y[i] - dy[i]):
+                done = False
+        if done:
+            for i in range(NX):
+                y[i] = y[i] - dy[i]
+            eval_into(y, voltage, mode, p, fy, ws, J)
+            finite = True
+            for i in range(NX):
+                if not math.isfinite(y[i]):
+                    finite = False
+            return finite
+        lam = 1.0
+        for _bt in range(_MAX_BACKTRACKS):
+            for i in range(NX):
+                yt[i] = y[i] - lam * dy[i]
+            eval_into(yt, voltage, mode, p, ft, ws, J)
+            trial = 0.0
+            for i in range(NX):
+                gt[i] = yt[i] - x[i] - a[i] - hg * ft[i]
+                trial += (gt[i] / _SCALE[i]) ** 2
+            if math.isfinite(trial) and trial <= (1.0 - 2.0 * _ARMIJO * lam) * merit:
+                break
+            lam *= 0.5
+        for i in range(NX):
+            y[i] = yt[i]
+            if not math.isfinite(y[i]):
+                return False
+    return False
+
+
 @njit
 def _solve_stage(
     x: FloatArray, a: FloatArray, hg: float, voltage: float, mode: int, p: FloatArray
@@ -269,15 +382,18 @@ def sdirk2_substep_into(
     M: FloatArray,
     J: FloatArray,
     piv: np.ndarray,
+    damped: bool = False,
 ) -> bool:
-    """One SDIRK2 step of length h (s) from x (shape (5,)) into out (not x). Returns converged."""
+    """One SDIRK2 step of length h (s) from x (shape (5,)) into out (not x). Returns converged.
+
+    damped: solve both stages with the damped Newton iteration (`_solve_stage_into`)."""
     hg = h * GAMMA
     zero = ws[_W_ZERO]
     for i in range(NX):
         zero[i] = 0.0
     y1 = ws[_W_Y1]
     f1 = ws[_W_F1]
-    ok1 = _solve_stage_into(x, zero, hg, voltage, mode, p, y1, f1, ws, M, J, piv)
+    ok1 = _solve_stage_into(x, zero, hg, voltage, mode, p, y1, f1, ws, M, J, piv, damped)
     if not ok1:
         for i in range(NX):
             out[i] = y1[i]
@@ -286,7 +402,7 @@ def sdirk2_substep_into(
     c2 = h * (1.0 - GAMMA)
     for i in range(NX):
         a2[i] = c2 * f1[i]
-    ok2 = _solve_stage_into(x, a2, hg, voltage, mode, p, out, ws[_W_F2], ws, M, J, piv)
+    ok2 = _solve_stage_into(x, a2, hg, voltage, mode, p, out, ws[_W_F2], ws, M, J, piv, damped)
     floor = p[_FLOOR]
     for i in range(2, NX):
         out[i] = max(out[i], floor)
@@ -324,6 +440,8 @@ def robust_substep_into(
     while t_left > 1e-15 * h:
         hh = min(h / 2.0**level, t_left)
         ok = sdirk2_substep_into(xn, voltage, mode, hh, p, trial, ws, M, J, piv)
+        if not ok and level >= _MAX_HALVINGS:  # no full-step iteration solved it: the damped one (module doc)
+            ok = sdirk2_substep_into(xn, voltage, mode, hh, p, trial, ws, M, J, piv, True)
         if ok or level >= _MAX_HALVINGS:
             for i in range(NX):
                 xn[i] = trial[i]

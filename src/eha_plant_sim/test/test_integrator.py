@@ -95,3 +95,45 @@ def test_invalid_arguments_and_non_finite_state() -> None:
     integ = ZohIntegrator(P, DT, 1)
     with pytest.raises(IntegrationError, match="non-finite"):
         integ.step(np.array([np.nan, 0.25, 2e5, 1.6e5, 0.0]), 1.0)
+
+
+def test_a_valve_switch_in_the_stiction_band_is_solved_not_taken_from_a_failed_newton() -> None:
+    """A state of a closed-loop run (multi-step reference, friction 0.72x, bulk modulus 1.08x, load 1.11x):
+    retracting at 24 mm/s when the command crosses 0 V, so the valves switch to extension while the piston
+    enters the stiction band. Full Newton steps cycle across v = 0 there down to h / 256; the integrator used
+    to take the last iterate (v = -5.5 m/s, P_r = 990 bar after 1 ms: a state no EHA reaches). The damped
+    fallback solves it: one ZOH interval (2 sub-steps, the default) agrees with Radau at rtol 1e-10 within
+    1 mm/s in velocity, 1 um in position and 0.5 bar in every pressure (the SDIRK2 truncation error over a
+    stiff transient; the old result was off by 5.5 m/s and 980 bar)."""
+    import dataclasses
+
+    from eha_plant_sim.integrator import mode_for, zoh_step_kernel
+
+    friction = 0.7240559373210537
+    plant = dataclasses.replace(
+        P,
+        load_force=218.64511718373896,
+        bulk_modulus_max=1615450907.0242226,
+        **{n: getattr(P, n) * friction for n in ("viscous_up", "viscous_down", "coulomb_up", "coulomb_down")},
+        **{n: getattr(P, n) * friction for n in ("stiction_up", "stiction_down")},
+    )
+    p = plant.to_array()
+    x0 = np.array([-2.3829044537502196e-02, 2.4813212060096176e-01, 1.4130408336449165e06, 4.0357608912944992e05,
+                   1.0947197265007994e06])  # fmt: skip
+    voltage = 2.2959284080690395e-02
+    mode = mode_for(voltage)
+    got = zoh_step_kernel(x0, voltage, mode, DT, 2, p)
+    sol = solve_ivp(
+        lambda t, y: model.rhs_jac(y, voltage, mode, p, False)[0],
+        (0.0, DT),
+        x0,
+        method="Radau",
+        rtol=1e-10,
+        atol=[1e-9, 1e-12, 1e-3, 1e-3, 1e-3],
+        jac=lambda t, y: model.rhs_jac(y, voltage, mode, p, True)[1],
+    )
+    assert sol.status == 0
+    ref = sol.y[:, -1]
+    assert abs(got[0] - ref[0]) <= 1e-3
+    assert abs(got[1] - ref[1]) <= 1e-6
+    np.testing.assert_allclose(got[2:], ref[2:], rtol=0.0, atol=0.5e5)
