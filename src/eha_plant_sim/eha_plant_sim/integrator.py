@@ -221,29 +221,13 @@ def _solve_stage_into(
     no full-step iteration solved). Converged means the same in both: the full Newton increment is below
     the tolerance. Not converged: y is the last iterate and fy f at the iterate before it (what the step
     keeps then)."""
-    g = ws[_W_G]
-    b = ws[_W_B]
-    z = ws[_W_Z]
     dy = ws[_W_DY]
     for i in range(NX):
         y[i] = x[i] + a[i]
     if damped:
         return _solve_stage_damped_into(x, a, hg, voltage, mode, p, y, fy, ws, M, J, piv)
     for _ in range(_MAX_NEWTON):
-        eval_into(y, voltage, mode, p, fy, ws, J)
-        for i in range(NX):
-            g[i] = y[i] - x[i] - a[i] - hg * fy[i]
-        # Scaled Newton matrix S^-1 (I - hg J) S keeps pivoting meaningful across units.
-        for i in range(NX):
-            for j in range(NX):
-                M[i, j] = -hg * J[i, j] * _SCALE[j] / _SCALE[i]
-            M[i, i] += 1.0
-        lu_factor_into(M, piv)
-        for i in range(NX):
-            b[i] = g[i] / _SCALE[i]
-        lu_solve_into(M, piv, b, z)
-        for i in range(NX):
-            dy[i] = z[i] * _SCALE[i]
+        _newton_increment_into(y, x, a, hg, voltage, mode, p, fy, ws, M, J, piv)
         for i in range(NX):
             y[i] = y[i] - dy[i]
         done = True
@@ -264,6 +248,29 @@ def _solve_stage_into(
 
 
 @njit_noalloc
+def _stage_residual_into(
+    y: FloatArray,
+    x: FloatArray,
+    a: FloatArray,
+    hg: float,
+    voltage: float,
+    mode: int,
+    p: FloatArray,
+    fy: FloatArray,
+    g: FloatArray,
+    ws: FloatArray,
+    J: FloatArray,
+) -> float:
+    """fy = f(y) (and J, `eval_into`), the stage residual g = y - x - a - hg f(y); returns |S^-1 g|^2."""
+    eval_into(y, voltage, mode, p, fy, ws, J)
+    merit = 0.0
+    for i in range(NX):
+        g[i] = y[i] - x[i] - a[i] - hg * fy[i]
+        merit += (g[i] / _SCALE[i]) ** 2
+    return merit
+
+
+@njit_noalloc
 def _newton_increment_into(
     y: FloatArray,
     x: FloatArray,
@@ -279,16 +286,13 @@ def _newton_increment_into(
     piv: np.ndarray,
 ) -> float:
     """fy = f(y), G = y - x - a - hg f(y) into ws[_W_G], the Newton increment dY = (I - hg J)^-1 G into
-    ws[_W_DY]; returns |S^-1 G|^2 (the merit of the damped iteration)."""
+    ws[_W_DY] (both iterations of `_solve_stage_into`); returns |S^-1 G|^2 (the damped iteration's merit)."""
     g = ws[_W_G]
     b = ws[_W_B]
     z = ws[_W_Z]
     dy = ws[_W_DY]
-    eval_into(y, voltage, mode, p, fy, ws, J)
-    merit = 0.0
-    for i in range(NX):
-        g[i] = y[i] - x[i] - a[i] - hg * fy[i]
-        merit += (g[i] / _SCALE[i]) ** 2
+    merit = _stage_residual_into(y, x, a, hg, voltage, mode, p, fy, g, ws, J)
+    # Scaled Newton matrix S^-1 (I - hg J) S keeps pivoting meaningful across units.
     for i in range(NX):
         for j in range(NX):
             M[i, j] = -hg * J[i, j] * _SCALE[j] / _SCALE[i]
@@ -343,11 +347,7 @@ def _solve_stage_damped_into(
         for _bt in range(_MAX_BACKTRACKS):
             for i in range(NX):
                 yt[i] = y[i] - lam * dy[i]
-            eval_into(yt, voltage, mode, p, ft, ws, J)
-            trial = 0.0
-            for i in range(NX):
-                gt[i] = yt[i] - x[i] - a[i] - hg * ft[i]
-                trial += (gt[i] / _SCALE[i]) ** 2
+            trial = _stage_residual_into(yt, x, a, hg, voltage, mode, p, ft, gt, ws, J)
             if math.isfinite(trial) and trial <= (1.0 - 2.0 * _ARMIJO * lam) * merit:
                 break
             lam *= 0.5
