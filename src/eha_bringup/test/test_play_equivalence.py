@@ -6,7 +6,9 @@ messages and the command of k-1 are in (lockstep, eha_observer.sample_sync); the
 sensors and command 2 ms apart (rate 0.5). Sensor topics are best effort: the test records which samples
 the node processed complete and compares d^s on every stamp up to the first incomplete one (a lost message
 changes the filter's state from there on); with nothing lost that is every sample. Whatever was lost, the
-node's d^s must equal the EKBUIO core's fed the inputs the node processed, on every sample, past the fault."""
+node's d^s must equal its core stack's (IsolatingObserver: EKBUIO, online estimate, isolation bank, with the
+node's configured parameters) fed the inputs the node processed, on every sample, past the fault. The replay
+of `eha tune` runs that same stack (tuning.sweep.Diagnosis), so the bank and the estimate stay on here."""
 
 from __future__ import annotations
 
@@ -23,9 +25,13 @@ from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.cli import main
 from eha_bringup.graph.testing import eha, ros_env
 from eha_common import testing, topics
-from eha_observer.config import ObserverConfig
+from eha_observer.adaptation import AdaptationConfig
+from eha_observer.config import DetectorConfig, ObserverConfig, load_params
+from eha_observer.detector import FaultDetector
 from eha_observer.ekbuio import make_observer
+from eha_observer.isolation import IsolatingObserver, IsolationConfig, SensorIsolator, make_adapter
 from eha_observer.observer_node import ObserverNode
+from eha_observer.supervisor import SupervisedObserver
 from eha_plant_sim.faults import StepFault
 
 pytestmark = pytest.mark.ros
@@ -34,6 +40,24 @@ CAL = 0.5  # s: short start-up calibration so most of the 2.5 s run is the UIO p
 N = 2500
 FAULT_AT_S = 1.5
 PLAYER = "bench_player"  # the player node, named so that the observer can pin it as its source
+
+
+def stack_d(values: dict, inputs: list) -> np.ndarray:  # type: ignore[type-arg]
+    """d^s of the node's core stack (IsolatingObserver: EKBUIO + detector, online estimate, isolation bank)
+    fed the inputs (y, valid, voltage, initialise, stamp, hold) of one stretch, as the node's _process feeds it
+    (lockstep: a stream starting at stamp 0 takes the configured start-up, any other from the reading)."""
+    obs = make_observer(ObserverConfig.from_params(values))
+    fdi = IsolatingObserver(
+        SupervisedObserver(obs, FaultDetector(DetectorConfig.from_params(values))),
+        SensorIsolator(IsolationConfig.from_params(values)),
+        make_adapter(AdaptationConfig.from_params(values), obs),
+    )
+    d = np.full(len(inputs), np.nan)
+    for i, (y, v, u, init, stamp, hold) in enumerate(inputs):
+        out, _ = fdi.process(y, v, u, init, hold, from_sensor=init and stamp != 0)
+        if out.estimate is not None:
+            d[i] = out.estimate.sensor_fault
+    return d
 
 
 def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
@@ -67,7 +91,6 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
                 Parameter("calibration_time", value=CAL),
                 Parameter("sources.plant", value=PLAYER),
                 Parameter("sources.controller", value=PLAYER),
-                Parameter("isolation.enabled", value=False),  # eha tune replays the EKBUIO without the bank
             ],
         )
         peer = rclpy.create_node("fault_listener", context=ctx)
@@ -83,7 +106,16 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
 
         def spy(a):  # type: ignore[no-untyped-def]
             processed.append((a.stamp_ns, bool(a.valid.all()) and not a.command_missing))
-            inputs.append((np.array(a.y, dtype=float), np.array(a.valid, dtype=bool), float(a.voltage), a.initialise))
+            inputs.append(
+                (
+                    np.array(a.y, dtype=float),
+                    np.array(a.valid, dtype=bool),
+                    float(a.voltage),
+                    a.initialise,
+                    a.stamp_ns,
+                    a.hold,
+                )
+            )
             real_process(a)
 
         node._process = spy  # type: ignore[method-assign]
@@ -121,14 +153,12 @@ def test_observer_node_fed_by_play_equals_offline_tune(tmp_path: Path) -> None:
     assert stamps[0] == min(offline), f"the node started at {stamps[0] / NS} s, not at the bag's first sample"
     # A stream restart (a stamp far off the grid: the player re-sent or the node stalled) re-initialises the
     # observer there, with a new calibration: one core run per stretch between (re-)initialisations.
-    starts = [i for i, (_, _, _, init) in enumerate(inputs) if init] + [len(inputs)]
+    starts = [i for i, (_, _, _, init, _, _) in enumerate(inputs) if init] + [len(inputs)]
     assert starts[0] == 0
-    cfg = ObserverConfig.from_config({"calibration_time": CAL})
+    values = load_params({"calibration_time": CAL})  # the node's parameters: bank and estimate as configured
     parts = []
     for a, b in itertools.pairwise(starts):
-        seg = inputs[a:b]
-        y, v, u = (np.array([x[i] for x in seg]) for i in (0, 1, 2))
-        parts.append(make_observer(cfg).run(y, u, v).sensor_fault)
+        parts.append(stack_d(values, inputs[a:b]))
     core_d = np.concatenate(parts)
     assert stamps == sorted(stamps) and all(s in live for s in stamps), "every processed sample is published"
     np.testing.assert_array_equal(np.array([live[s] for s in stamps]), core_d)

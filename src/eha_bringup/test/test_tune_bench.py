@@ -21,6 +21,10 @@ def test_bench_tune_prints_one_json_line(capsys: pytest.CaptureFixture[str]) -> 
         assert r[key] > 0.0, key
     # The pass cannot beat the plant integrator it predicts with (it integrates the same model, plus P).
     assert r["pass_over_plant_integrator"] > 1.0
+    # The node's stack (the bank's members and the estimate's sensitivities are observer steps of their own)
+    # costs more than the bare EKBUIO pass; which parts it ran is reported with it.
+    assert r["stack_pass_realtime_factor"] > 0.0 and r["stack_over_pass"] > 1.0
+    assert r["stack_bank"] is True and isinstance(r["stack_online_estimate"], bool)
     assert 0.5 < r["sweep_over_pass"] < 10.0 and 0.5 < r["sweep_10x_kappas_over_pass"] < 10.0 and r["kappas"] == 20
     # what the sweep adds to its one pass (d^s given): some time, a fraction of a pass
     assert 1.0 < r["sweep_over_pass_from_parts"] < 2.0

@@ -212,6 +212,65 @@ def test_replay_equals_the_supervised_observer_fed_like_the_node(short_run, poli
         assert failures > 100 and len(rep.streams) == failures + 2
 
 
+@pytest.fixture(scope="module")
+def mismatched_run():  # type: ignore[no-untyped-def]
+    """A plant whose bulk modulus and load differ from the observer's model, p_1 reading offset at 1.2 s."""
+    from eha_plant_sim.config import PlantParams
+
+    nominal = PlantParams.from_config({})
+    overrides = {"model.bulk_modulus_max": 0.7 * nominal.bulk_modulus_max, "model.load_force": 1.4 * nominal.load_force}
+    faults = [StepFault(name="p", sensor="p1", start=1.2, value=15e5)]
+    return simulate("sine", 2.4, faults=faults, seed=5, feedback="truth", overrides=overrides)
+
+
+def test_replay_through_the_stack_equals_the_isolating_observer_fed_like_the_node(mismatched_run) -> None:  # type: ignore[no-untyped-def]
+    """Reference: the node's per-sample stack (CommandGuard + IsolatingObserver: SupervisedObserver, online
+    estimate, SensorIsolator). With the estimate on and a p_1 fault the bank isolates, d^s is the stack's and
+    not the bare EKBUIO's; the compiled replay must give it bit for bit, and the same isolations."""
+    from eha_observer.config import load_params
+    from eha_observer.isolation import IsolatingObserver, SensorIsolator, make_adapter
+
+    run = mismatched_run
+    run.valid[300:303, 2] = False  # a few dropped P_h readings
+    rec = recording_of(run, (Segment(0, 1800), Segment(1800, 2400)))
+    values = load_params({"calibration_time": CAL, "adaptation.enabled": True})
+    cfg = ObserverConfig.from_params(values)
+    diagnosis = tuning.Diagnosis.from_params(values)
+    assert diagnosis.acts and diagnosis.adaptation.active and diagnosis.isolation.enabled
+    plant = load_plant_params("", cfg.sample_period)
+    rep = tuning.replay(rec, cfg, plant, diagnosis=diagnosis)
+    expected = np.full(rec.n, np.nan)
+    isolated = np.zeros((rec.n, 4), dtype=bool)
+    factors = []
+    for a, b in ((0, 1800), (1800, 2400)):
+        guard = CommandGuard(plant.command_limit, "clamp")
+        obs = Ekbuio(cfg, plant)
+        adapter = make_adapter(diagnosis.adaptation, obs)
+        fdi = IsolatingObserver(
+            SupervisedObserver(obs, FaultDetector(diagnosis.detector)), SensorIsolator(diagnosis.isolation), adapter
+        )
+        volts = 0.0
+        for k in range(a, b):
+            start = k == a
+            out, iso = fdi.process(
+                rec.y[k], rec.valid[k], volts, initialise=start, from_sensor=start and rec.stamp_ns[k] != 0
+            )
+            if out.estimate is not None:
+                expected[k] = out.estimate.sensor_fault
+            if iso is not None:
+                isolated[k] = iso.isolated
+            volts, _ = guard.filter(float(rec.command[k]))
+        assert adapter is not None
+        factors.append(adapter.factors)
+    np.testing.assert_array_equal(rep.d, expected)
+    assert rep.isolated is not None
+    np.testing.assert_array_equal(rep.isolated, isolated)
+    assert rep.isolated[1000:1800, 1].any() and not rep.isolated[:1200, 1:].any()  # p1 isolated after its fault
+    assert abs(factors[0][0] - 1.0) > 0.05  # the estimate moved: this is not the nominal model's d^s
+    bare = tuning.replay(rec, cfg, plant)
+    assert bare.isolated is None and np.nanmax(np.abs(bare.d - rep.d)) > 1e-4
+
+
 def test_labels_from_truth_merge_close_faults_and_skip_calibration_and_settling() -> None:
     n = 3000
     f = np.zeros(n)
@@ -249,9 +308,9 @@ def test_kappa_and_persistence_sweeps_reuse_one_replay_per_noise_setting(short_r
     calls: list[float] = []
     real = tuning.replay
 
-    def counting(r, c, p, progress=None, policy="clamp", initial="auto"):  # type: ignore[no-untyped-def]
+    def counting(r, c, p, progress=None, policy="clamp", initial="auto", diagnosis=None):  # type: ignore[no-untyped-def]
         calls.append(c.process_noise[0])
-        return real(r, c, p, progress, policy, initial)
+        return real(r, c, p, progress, policy, initial, diagnosis)
 
     monkeypatch.setattr(tuning, "replay", counting)
     det = DetectorConfig()

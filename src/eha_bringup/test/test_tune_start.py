@@ -2,7 +2,8 @@
 
 A recording that starts in mid-motion is replayed from the recording itself (first position reading, pressure
 readings); one that starts at the plant's start (stamp 0) from the configured start-up, bit for bit as before
-and as the live observer. The graph-level check (`eha record` on a running graph, then `eha tune`) is
+and as the live observer. The replays run the node's whole stack as configured (tuning.sweep.Diagnosis), as
+`eha tune` does. The graph-level check (`eha record` on a running graph, then `eha tune`) is
 test/test_tune_live_recording.py."""
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ from eha_bringup.bag.synthetic import write_closed_loop_bag
 from eha_bringup.cli import main
 from eha_bringup.commands.tune import bag_root
 from eha_bringup.tuning import sweep
-from eha_observer.config import ObserverConfig, load_plant_params
+from eha_observer.config import ObserverConfig, load_params, load_plant_params
 from eha_plant_sim.faults import StepFault
 
 CUT = 3000  # samples: the mid-motion recording starts 3 s into the run
+STACK = sweep.Diagnosis.from_params(load_params())  # the node's bank and estimate as configured: what eha tune runs
 
 
 @pytest.fixture(scope="module")
@@ -63,10 +65,10 @@ def test_mid_motion_recording_is_replayed_from_its_first_reading(sine_bag: Path)
     rec = read_recording(sine_bag, 1e-3)
     cfg = ObserverConfig.from_config()
     plant = load_plant_params("", cfg.sample_period)
-    full = sweep.replay(rec, cfg, plant)
+    full = sweep.replay(rec, cfg, plant, diagnosis=STACK)
     late = later_part(rec, CUT)
     assert late.truth_position is not None and abs(late.truth_position[0] - 0.25) > 0.05  # far from rest
-    rep = sweep.replay(late, cfg, plant)
+    rep = sweep.replay(late, cfg, plant, diagnosis=STACK)
     (st,) = rep.starts
     assert (st.k, st.rule, st.stamp_ns, st.position) == (0, "recording", CUT * 1_000_000, late.y[0, 0])
     assert rep.position[0] == late.y[0, 0]  # x_p = the sensor reading (not the truth, not 0.25 m)
@@ -81,7 +83,7 @@ def test_mid_motion_recording_is_replayed_from_its_first_reading(sine_bag: Path)
     assert bound_late == pytest.approx(bound_full_same, abs=1.5e-3)
     # The configured rest position instead (the old replay): the estimate starts ~0.1 m off and the
     # calibration gate keeps it off; d^s carries the difference.
-    old = sweep.replay(late, cfg, plant, initial="config")
+    old = sweep.replay(late, cfg, plant, initial="config", diagnosis=STACK)
     assert old.starts[0].rule == "config"
     assert np.nanmax(np.abs(old.d[no_fault])) > 3 * bound_late
 
@@ -101,12 +103,12 @@ def test_mid_motion_recording_continues_the_live_observer(sine_bag_with_observer
     assert rec.recorded_velocity is not None and np.isfinite(rec.recorded_velocity).all()
     cfg = ObserverConfig.from_config()
     plant = load_plant_params("", cfg.sample_period)
-    full = sweep.replay(rec, cfg, plant)  # stamp 0: the configured start, = the live observer's d^s
+    full = sweep.replay(rec, cfg, plant, diagnosis=STACK)  # stamp 0: the configured start, = the live observer's d^s
     np.testing.assert_allclose(full.d, rec.recorded_fault_estimate, rtol=0, atol=1e-9)
     no_fault_full = (rec.t >= 5.0) & (rec.t < 6.45)
     for cut in (CUT, CUT + 217, CUT + 1000):  # three recording starts
         late = later_part(rec, cut)
-        rep = sweep.replay(late, cfg, plant)
+        rep = sweep.replay(late, cfg, plant, diagnosis=STACK)
         (st,) = rep.starts
         assert st.rule == "recording" and st.aligned_k == cfg.calibration_steps
         k = cfg.calibration_steps
@@ -123,12 +125,12 @@ def test_recording_from_the_plant_start_replays_as_before(sine_bag: Path) -> Non
     rec = read_recording(sine_bag, 1e-3)
     cfg = ObserverConfig.from_config()
     plant = load_plant_params("", cfg.sample_period)
-    auto = sweep.replay(rec, cfg, plant)
-    config = sweep.replay(rec, cfg, plant, initial="config")
+    auto = sweep.replay(rec, cfg, plant, diagnosis=STACK)
+    config = sweep.replay(rec, cfg, plant, initial="config", diagnosis=STACK)
     assert [s.rule for s in auto.starts] == ["config"]
     assert np.array_equal(auto.d, config.d, equal_nan=True)
     # Starting it from the recording instead gives the same d^s after the calibration, up to its averaging error.
-    own = sweep.replay(rec, cfg, plant, initial="recording")
+    own = sweep.replay(rec, cfg, plant, initial="recording", diagnosis=STACK)
     after = rec.t >= 2.0
     assert np.nanmax(np.abs(own.d[after] - auto.d[after])) < 1.5e-3
 

@@ -4,7 +4,12 @@ Writes a `--duration` s lockstep bag of the closed-loop sine run with one step f
 not timed), then measures, in this run:
 
     read_s          bagdata.read_recording of the bag (decode and align by stamp)
-    pass_s          one observer pass over it (tuning.replay: the EKBUIO core, chunked), best of --repeat
+    pass_s          one EKBUIO pass over it (tuning.replay without the node's stack: the batch core, chunked),
+                    best of --repeat; what `eha tune` runs when the node's isolation bank and online estimate
+                    are off, and the pass the sweeps below are timed with
+    stack_pass_s    the replay `eha tune` runs with the node's configured parameters (config/observer.yaml:
+                    tuning.replay with tuning.Diagnosis, the compiled twin of IsolatingObserver: EKBUIO, online
+                    estimate, isolation bank), best of --repeat; stack_over_pass = stack_pass_s / pass_s
     sweep_s         tuning.tune with --kappas (50) values: the pass + labels + evaluation + recommendation
     sweep_10x       the same with 10 times as many kappa values (sorted search: ~ independent of their number)
     plant_s         the plant's own integrator over the same commands (eha_plant_sim.integrator.simulate_kernel):
@@ -57,15 +62,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from eha_bringup.bag.synthetic import write_closed_loop_bag
     from eha_bringup.errors import CommandError
     from eha_bringup.tuning import sweep as tuning
-    from eha_observer.config import DetectorConfig, ObserverConfig, load_plant_params
+    from eha_observer.config import DetectorConfig, ObserverConfig, load_params, load_plant_params
     from eha_plant_sim.faults import StepFault
     from eha_plant_sim.integrator import simulate_kernel
     from eha_plant_sim.simulator import static_equilibrium
 
     if args.duration < 5.0 or args.kappas < 2 or args.repeat < 1:
         raise CommandError("need --duration >= 5 s, --kappas >= 2 and --repeat >= 1")
-    cfg = ObserverConfig.from_config()
-    det = DetectorConfig.from_config()
+    values = load_params()
+    cfg = ObserverConfig.from_params(values)
+    det = DetectorConfig.from_params(values)
+    diagnosis = tuning.Diagnosis.from_params(values)
     plant = load_plant_params("", cfg.sample_period)
     with tempfile.TemporaryDirectory() as tmp:
         if args.bag:
@@ -76,6 +83,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             write_closed_loop_bag(bag, duration=args.duration, faults=[fault], observer_outputs=False)
         read_s, rec = _best(lambda: read_recording(bag, cfg.sample_period), args.repeat)
         rep = tuning.replay(rec, cfg, plant)  # warm-up: numba loads its cached kernels on first use
+        tuning.replay(rec, cfg, plant, diagnosis=diagnosis)
         bound = float(np.nanmax(np.abs(rep.d[rep.evaluable])))
         k50 = tuple(np.geomspace(bound / 4, bound * 4, args.kappas).tolist())
         k500 = tuple(np.geomspace(bound / 4, bound * 4, 10 * args.kappas).tolist())
@@ -93,7 +101,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         p = plant.to_array()
         simulate_kernel(x0, u[:10], modes[:10], cfg.sample_period, cfg.substeps, p)
         # Interleaved repetitions, best of each: the machine is shared, load drifts between timings.
-        pass_s = sweep50_s = sweep500_s = plant_s = eval50_s = eval500_s = float("inf")
+        pass_s = sweep50_s = sweep500_s = plant_s = eval50_s = eval500_s = stack_s = float("inf")
         pass_cpu = plant_cpu = float("inf")  # process CPU time: what a busy machine does not stretch
         result = None
         for _ in range(args.repeat):
@@ -103,6 +111,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             c = time.process_time()
             t, _ = _best(lambda: tuning.replay(rec, cfg, plant), 1)
             pass_s, pass_cpu = min(pass_s, t), min(pass_cpu, time.process_time() - c)
+            t, _ = _best(lambda: tuning.replay(rec, cfg, plant, diagnosis=diagnosis), 1)
+            stack_s = min(stack_s, t)
             t, result = _best(lambda: sweep(k50), 1)
             sweep50_s = min(sweep50_s, t)
             t, _ = _best(lambda: sweep(k500), 1)
@@ -128,6 +138,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "pass_cpu_realtime_factor": round(recorded / pass_cpu, 1),
         "plant_integrator_cpu_realtime_factor": round(recorded / plant_cpu, 1),
         "pass_over_plant_integrator": round(pass_ref / plant_s, 3),
+        "stack_pass_s": round(stack_s, 4),
+        "stack_pass_realtime_factor": round(recorded / stack_s, 1),
+        "stack_over_pass": round(stack_s / pass_ref, 3),
+        "stack_bank": bool(diagnosis.isolation.enabled),
+        "stack_online_estimate": bool(diagnosis.adaptation.active),
         "kappas": args.kappas,
         "sweep_s": round(sweep50_s, 4),
         "sweep_over_pass": round(sweep50_s / pass_ref, 3),

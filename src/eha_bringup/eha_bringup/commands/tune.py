@@ -215,7 +215,10 @@ def run(args: argparse.Namespace) -> int:
     with bar:
         policy = plant_command_policy(str(values["plant_params_file"]))
         initial = args.initial or spec.initial or "auto"
-        result = tuning.tune(recordings, cfg, det, plant, grid, options, labels, bar.update, policy, initial=initial)
+        diagnosis = tuning.Diagnosis.from_params(values)  # the node's bank and online estimate act on d^s too
+        result = tuning.tune(
+            recordings, cfg, det, plant, grid, options, labels, bar.update, policy, initial=initial, diagnosis=diagnosis
+        )
     t_tune = time.perf_counter() - t1
     recorded = sum(r.duration for r in recordings) * len(grid.noise_settings())
     # Files first: a closed terminal (| head) must not lose the results.

@@ -37,7 +37,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -47,6 +48,12 @@ from eha_bringup.scenario import fused_kernels as fk
 from eha_bringup.scenario.closed_loop import ClosedLoop, LoopLog
 from eha_bringup.scenario.definition import Scenario
 from eha_common.sources import TOLERANCE_KEY
+
+if TYPE_CHECKING:
+    from eha_observer.adaptation import ParameterAdapter
+    from eha_observer.config import DetectorConfig
+    from eha_observer.ekbuio import Ekbuio
+    from eha_observer.isolation import IsolationConfig
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -358,6 +365,138 @@ class FaultTerms:
                 raise UnsupportedByFusedError(f"fault kind {s.kind!r}")
 
 
+@dataclass(frozen=True)
+class FdiArrays:
+    """The FDI twin's constants and estimate state (fused_kernels.fdi_step), packed by `pack_fdi`.
+
+    `constants()` are the arguments p_obs .. iso_f of fdi_step in order; p_obs and ad_state are the run's
+    own copies (the online estimate rewrites them), so the packed objects stay as they were.
+    """
+
+    p_obs: FloatArray
+    qs: FloatArray
+    qs_members: FloatArray
+    rs: FloatArray
+    C: FloatArray
+    ebar_col: FloatArray
+    limits: FloatArray
+    inv_norm2: FloatArray
+    measurement_noise: FloatArray
+    state_scale2: FloatArray
+    obs_f: FloatArray
+    obs_i: npt.NDArray[np.int64]
+    det_f: FloatArray
+    iso_f: FloatArray
+    ad_on: bool
+    ad_freeze: float
+    ad_state: Any  # adaptation.AdaptState
+
+    def constants(
+        self,
+    ) -> tuple[
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        npt.NDArray[np.int64],
+        FloatArray,
+        FloatArray,
+    ]:
+        return (
+            self.p_obs,
+            self.qs,
+            self.qs_members,
+            self.rs,
+            self.C,
+            self.ebar_col,
+            self.limits,
+            self.inv_norm2,
+            self.measurement_noise,
+            self.state_scale2,
+            self.obs_f,
+            self.obs_i,
+            self.det_f,
+            self.iso_f,
+        )
+
+
+def pack_fdi(obs: Ekbuio, det: DetectorConfig, icfg: IsolationConfig, adapter: ParameterAdapter | None) -> FdiArrays:
+    """The arrays of the FDI twin for the observer `obs` (read from the object, not re-interpreted from
+    parameters), its detector, its isolation bank and its online estimate (None: off)."""
+    from eha_observer import adaptation
+    from eha_observer import kernels as okernels
+    from eha_observer.isolation import member_process_noise
+
+    cfg = obs.config
+    obs_f = np.zeros(fk.OF_N)
+    obs_f[fk.OF_DT] = cfg.sample_period
+    obs_f[fk.OF_G] = obs._g
+    obs_f[fk.OF_MAX_TRACE] = obs._max_trace
+    obs_f[fk.OF_VAR_V0] = cfg.initial_velocity_std**2
+    obs_f[fk.OF_VAR_FILL] = (50e5) ** 2
+    obs_f[fk.OF_HAS_PRIOR] = float(cfg.initial_position is not None)
+    obs_f[fk.OF_INIT_POS] = cfg.initial_position if cfg.initial_position is not None else math.nan
+    obs_f[fk.OF_INIT_POS_VAR] = cfg.initial_position_std**2
+    obs_f[fk.OF_CAL_GATE] = obs._cal_gate
+    obs_f[fk.OF_CAL_JUMP] = obs._cal_jump
+    obs_f[fk.OF_CAL_DRIFT] = obs._cal_drift
+    lam = icfg.variance_ratio
+    iso_f = np.zeros(fk.IF_N)
+    iso_f[fk.IF_ENABLED] = float(bool(icfg.enabled))
+    iso_f[fk.IF_MEAN_SHIFT] = icfg.mean_shift
+    iso_f[fk.IF_MEAN_THRESHOLD] = icfg.mean_threshold
+    iso_f[fk.IF_CLIP] = icfg.residual_clip
+    iso_f[fk.IF_CONSISTENCY] = icfg.consistency_ratio
+    iso_f[fk.IF_LOG_LAMBDA] = math.log(lam)
+    iso_f[fk.IF_INV_LAMBDA] = 1.0 / lam
+    iso_f[fk.IF_VAR_THRESHOLD] = icfg.variance_threshold
+    iso_f[fk.IF_DROPOUT] = float(icfg.dropout_samples)
+    iso_f[fk.IF_KAPPA] = det.kappa
+    obs_i = np.zeros(fk.OI_N, dtype=np.int64)
+    obs_i[fk.OI_SUBSTEPS] = cfg.substeps
+    obs_i[fk.OI_FAULT_ROW] = obs.decoupling.fault_row
+    obs_i[fk.OI_CAL_STEPS] = obs._cal_steps
+    det_f = np.array([det.kappa, det.release_ratio, det.persistence, det.release_persistence, float(bool(det.latch))])
+    # The online parameter estimate: a copy of the adapter's state; without one an empty state (no factor)
+    # that the kernel never reads.
+    if adapter is not None:
+        ad_state = adaptation.copy_state(adapter.state)
+        ad_freeze = float(adapter.config.freeze_ratio)
+    else:
+        ad_state = adaptation.adapt_state(
+            adaptation.AdaptationConfig(enabled=False, initial_std=(0.0,) * len(adaptation.FACTOR_NAMES)),
+            np.asarray(obs._p, dtype=np.float64),
+            cfg.sample_period,
+        )
+        ad_freeze = 1.0
+    return FdiArrays(
+        p_obs=np.array(obs._p, dtype=np.float64),  # rewritten by the estimate: the observer's stays nominal
+        qs=obs._qs,
+        qs_members=member_process_noise(obs._qs, icfg),
+        rs=obs._rs,
+        C=obs._C,
+        ebar_col=obs._ebar_col,
+        limits=obs._limits,
+        inv_norm2=obs._inv_norm2,
+        measurement_noise=np.array(cfg.measurement_noise, dtype=np.float64),
+        state_scale2=okernels.STATE_SCALE**2,
+        obs_f=obs_f,
+        obs_i=obs_i,
+        det_f=det_f,
+        iso_f=iso_f,
+        ad_on=adapter is not None,
+        ad_freeze=ad_freeze,
+        ad_state=ad_state,
+    )
+
+
 class FusedLoop:
     """The cores of one scenario variant (built by ClosedLoop from the same parameters), run compiled."""
 
@@ -413,9 +552,6 @@ class FusedLoop:
 
     def run(self, duration: float) -> LoopLog:
         """Run samples 0..N, t_N = duration (s): the same LoopLog as ClosedLoop(params).run(duration)."""
-        from eha_observer import kernels as okernels
-        from eha_observer.isolation import member_process_noise
-
         loop = self.loop
         plant = loop.plant
         if plant.k != 0:
@@ -430,46 +566,12 @@ class FusedLoop:
         value = loop.reference.value
         ref = np.array([value(tk) for tk in t.tolist()], dtype=np.float64)  # Python floats, as the runner's
 
-        obs = loop.observer
-        cfg = obs.config
-        det = loop.detector.config
-        obs_f = np.zeros(fk.OF_N)
-        obs_f[fk.OF_DT] = cfg.sample_period
-        obs_f[fk.OF_G] = obs._g
-        obs_f[fk.OF_MAX_TRACE] = obs._max_trace
-        obs_f[fk.OF_VAR_V0] = cfg.initial_velocity_std**2
-        obs_f[fk.OF_VAR_FILL] = (50e5) ** 2
-        obs_f[fk.OF_HAS_PRIOR] = float(cfg.initial_position is not None)
-        obs_f[fk.OF_INIT_POS] = cfg.initial_position if cfg.initial_position is not None else math.nan
-        obs_f[fk.OF_INIT_POS_VAR] = cfg.initial_position_std**2
-        obs_f[fk.OF_CAL_GATE] = obs._cal_gate
-        obs_f[fk.OF_CAL_JUMP] = obs._cal_jump
-        obs_f[fk.OF_CAL_DRIFT] = obs._cal_drift
-        if obs.initialized or obs._from_sensor:
-            raise UnsupportedByFusedError("the fused loop starts the observer from reset (fresh Ekbuio) only")
         iso = loop.fdi.isolator
-        icfg = iso.config
+        if loop.observer.initialized or loop.observer._from_sensor:
+            raise UnsupportedByFusedError("the fused loop starts the observer from reset (fresh Ekbuio) only")
         if iso.any_ignored or iso._synced:
             raise UnsupportedByFusedError("the fused loop starts the sensor isolator from a fresh SensorIsolator only")
-        lam = icfg.variance_ratio
-        iso_f = np.zeros(fk.IF_N)
-        iso_f[fk.IF_ENABLED] = float(bool(icfg.enabled))
-        iso_f[fk.IF_MEAN_SHIFT] = icfg.mean_shift
-        iso_f[fk.IF_MEAN_THRESHOLD] = icfg.mean_threshold
-        iso_f[fk.IF_CLIP] = icfg.residual_clip
-        iso_f[fk.IF_CONSISTENCY] = icfg.consistency_ratio
-        iso_f[fk.IF_LOG_LAMBDA] = math.log(lam)
-        iso_f[fk.IF_INV_LAMBDA] = 1.0 / lam
-        iso_f[fk.IF_VAR_THRESHOLD] = icfg.variance_threshold
-        iso_f[fk.IF_DROPOUT] = float(icfg.dropout_samples)
-        iso_f[fk.IF_KAPPA] = loop.detector.config.kappa
-        obs_i = np.zeros(fk.OI_N, dtype=np.int64)
-        obs_i[fk.OI_SUBSTEPS] = cfg.substeps
-        obs_i[fk.OI_FAULT_ROW] = obs.decoupling.fault_row
-        obs_i[fk.OI_CAL_STEPS] = obs._cal_steps
-        det_f = np.array(
-            [det.kappa, det.release_ratio, det.persistence, det.release_persistence, float(bool(det.latch))]
-        )
+        fdi = pack_fdi(loop.observer, loop.detector.config, iso.config, loop.fdi.adapter)
         sw = loop.switch.config
         sw_f = np.zeros(fk.SF_N)
         sw_f[fk.SF_ENABLED] = float(bool(sw.enabled))
@@ -483,24 +585,6 @@ class FusedLoop:
         ctl_f, ctl_s = self._controller_arrays()
         guard = loop.observer_guard
         guard_f = np.array([guard.limit, float(guard.policy == "reject")])
-
-        # The online parameter estimate (IsolatingObserver.adapter): copies of its state, so a run leaves the
-        # ClosedLoop's objects as they were; without one an empty state (no factor) that the kernel never reads.
-        from eha_observer import adaptation
-
-        adapter = loop.fdi.adapter
-        ad_on = adapter is not None
-        if adapter is not None:
-            ad_state = adaptation.copy_state(adapter.state)
-            ad_freeze = float(adapter.config.freeze_ratio)
-        else:
-            ad_state = adaptation.adapt_state(
-                adaptation.AdaptationConfig(enabled=False, initial_std=(0.0,) * len(adaptation.FACTOR_NAMES)),
-                np.asarray(obs._p, dtype=np.float64),
-                cfg.sample_period,
-            )
-            ad_freeze = 1.0
-        p_obs = np.array(obs._p, dtype=np.float64)  # rewritten by the estimate: the observer's stays nominal
 
         truth = np.empty((n, 5))
         measured = np.empty((n, fk.NY))
@@ -531,20 +615,7 @@ class FusedLoop:
             terms.active,
             np.array(plant._faults._zeros, dtype=np.float64),
             ref,
-            p_obs,
-            obs._qs,
-            member_process_noise(obs._qs, icfg),
-            obs._rs,
-            obs._C,
-            obs._ebar_col,
-            obs._limits,
-            obs._inv_norm2,
-            np.array(cfg.measurement_noise, dtype=np.float64),
-            okernels.STATE_SCALE**2,
-            obs_f,
-            obs_i,
-            det_f,
-            iso_f,
+            *fdi.constants(),
             sw_f,
             ctl_f,
             ctl_s,
@@ -560,9 +631,9 @@ class FusedLoop:
             command,
             isolated,
             iso_stat,
-            ad_on,
-            ad_freeze,
-            ad_state,
+            fdi.ad_on,
+            fdi.ad_freeze,
+            fdi.ad_state,
         )
         if status != fk.STATUS_OK:
             from eha_common.errors import InvalidCommandError

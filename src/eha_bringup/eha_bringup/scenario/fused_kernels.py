@@ -924,6 +924,251 @@ def guard_filter(v: float, prm: FloatArray, last: FloatArray) -> float:
     return v
 
 
+# The state the FDI part (IsolatingObserver: supervised EKBUIO + detector, online estimate, isolation bank)
+# keeps between samples, allocated once per loop or replay by `fdi_state` (index names FS_*):
+# X (6,), P_s (6, 6) scaled, observer status (OS_N,), detector status (DS_N,), SupervisedObserver.flag (1,),
+# the main observer's valid rows (4,), bank states Xb (3, 6), Psb (3, 6, 6), blind rows (3, 4), CUSUMs
+# gp, gn, gv (3, 4), previous and last residuals (3, 4), dropout counts (4,), latched rows (4,), candidate rows
+# (3,), synced (1,), the last isolation output (4,) and statistic (4,), X and P_s before the step, scratch.
+FdiState = tuple[
+    FloatArray,
+    FloatArray,
+    IntArray,
+    IntArray,
+    BoolArray,
+    BoolArray,
+    FloatArray,
+    FloatArray,
+    BoolArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    IntArray,
+    BoolArray,
+    IntArray,
+    BoolArray,
+    BoolArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    ObserverScratch,
+    BankScratch,
+    adaptation.AdaptWorkspace,
+]
+FS_X = 0
+FS_PS = 1
+FS_OBS = 2
+FS_LATCHED = 15
+FS_ISOLATED = 18
+FS_STATISTIC = 19
+
+
+@njit
+def fdi_state(n_params: int) -> FdiState:
+    """A fresh FDI state (FdiState): the observer not initialised, the bank not synced, nothing isolated."""
+    return (
+        np.zeros(NXA),
+        np.zeros((NXA, NXA)),
+        np.zeros(OS_N, dtype=np.int64),
+        np.zeros(DS_N, dtype=np.int64),
+        np.zeros(1, dtype=np.bool_),
+        np.empty(NY, dtype=np.bool_),
+        np.zeros((NM, NXA)),
+        np.zeros((NM, NXA, NXA)),
+        np.zeros((NM, NY), dtype=np.bool_),
+        np.zeros((NM, NY)),
+        np.zeros((NM, NY)),
+        np.zeros((NM, NY)),
+        np.full((NM, NY), np.nan),
+        np.full((NM, NY), np.nan),
+        np.zeros(NY, dtype=np.int64),
+        np.zeros(NY, dtype=np.bool_),
+        np.array([1, 2, 3], dtype=np.int64),
+        np.zeros(1, dtype=np.bool_),
+        np.zeros(NY, dtype=np.bool_),
+        np.full(NY, np.nan),
+        np.zeros(NXA),
+        np.zeros((NXA, NXA)),
+        observer_scratch(),
+        bank_scratch(),
+        adaptation.adapt_workspace(n_params),
+    )
+
+
+@njit
+def fdi_step(
+    y: FloatArray,
+    valid: BoolArray,
+    u_prev: float,
+    hold: bool,
+    p_obs: FloatArray,
+    qs: FloatArray,
+    qs_members: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    limits: FloatArray,
+    inv_norm2: FloatArray,
+    measurement_noise: FloatArray,
+    state_scale2: FloatArray,
+    obs_f: FloatArray,
+    obs_i: IntArray,
+    det_f: FloatArray,
+    iso_f: FloatArray,
+    ad_on: bool,
+    ad_freeze: float,
+    ad_state: adaptation.AdaptState,
+    fs: FdiState,
+    est_row: FloatArray,
+) -> tuple[bool, bool, bool, bool]:
+    """IsolatingObserver.process of one sample (y, valid (4,), the command u_prev of k-1; no `initialise`).
+
+    The main observer gets the sample without the isolated pressure rows (SupervisedObserver.process), the
+    online estimate updates the factors after a regular step (IsolatingObserver._adapt, p_obs rewritten),
+    the bank gets the sample whole (SensorIsolator.step). Returns (estimate present, flag, usable,
+    calibrating); where present, est_row (6,) is the estimate X_(k|k) and fs[FS_ISOLATED], fs[FS_STATISTIC]
+    the isolation output of the sample.
+    """
+    (
+        X,
+        Ps,
+        obs_s,
+        det_s,
+        sup_flag,
+        mvalid,
+        Xb,
+        Psb,
+        blind,
+        gp,
+        gn,
+        gv,
+        zprev,
+        zlast,
+        nodata,
+        latched,
+        rows,
+        synced,
+        iso_row,
+        stat_row,
+        X_prev,
+        Ps_prev,
+        fw,
+        bw,
+        aw,
+    ) = fs
+    for c in range(NY):
+        mvalid[c] = valid[c] and not latched[c]
+    k_before = obs_s[OS_K] if obs_s[OS_INIT] != 0 else -1
+    if ad_on:
+        for i in range(NXA):
+            X_prev[i] = X[i]
+            for j in range(NXA):
+                Ps_prev[i, j] = Ps[i, j]
+    present, flag, usable_flag, calibrating = observer_process(
+        y,
+        mvalid,
+        u_prev,
+        hold,
+        p_obs,
+        qs,
+        rs,
+        C,
+        ebar_col,
+        limits,
+        inv_norm2,
+        measurement_noise,
+        state_scale2,
+        obs_f,
+        obs_i,
+        obs_s,
+        X,
+        Ps,
+        det_f,
+        det_s,
+        sup_flag,
+        fw,
+    )
+    if not present:
+        return present, flag, usable_flag, calibrating
+    for i in range(NXA):
+        est_row[i] = X[i]  # the estimate of sample k, before the estimate and the bank act
+    if ad_on:  # Online parameter estimate (IsolatingObserver._adapt).
+        if k_before >= 0 and obs_s[OS_K] == k_before + 1:
+            freeze = stat_row[1] >= ad_freeze or stat_row[2] >= ad_freeze or stat_row[3] >= ad_freeze
+            adaptation.adapt_step(
+                ad_state,
+                freeze,
+                X_prev,
+                Ps_prev,
+                X,
+                fw[4],
+                fw[5],
+                fw[6],
+                y,
+                mvalid,
+                u_prev,
+                0 if hold else (1 if u_prev >= 0.0 else -1),
+                calibrating,
+                obs_f[OF_DT],
+                obs_i[OI_SUBSTEPS],
+                p_obs,
+                qs,
+                rs,
+                C,
+                ebar_col,
+                obs_i[OI_FAULT_ROW],
+                obs_f[OF_G],
+                limits,
+                obs_f[OF_CAL_GATE],
+                obs_f[OF_CAL_JUMP],
+                obs_f[OF_CAL_DRIFT],
+                aw,
+            )
+        else:
+            adaptation.reset_sensitivity(ad_state)
+    # Sensor isolation (SensorIsolator.step).
+    isolator_step(
+        obs_s[OS_K],
+        calibrating,
+        flag,
+        X[NXA - 1],
+        y,
+        valid,
+        u_prev,
+        hold,
+        p_obs,
+        qs_members,  # the members' Q (isolation.member_process_noise)
+        rs,
+        C,
+        ebar_col,
+        limits,
+        ad_state[4],
+        obs_f,
+        obs_i,
+        iso_f,
+        X,
+        Ps,
+        Xb,
+        Psb,
+        blind,
+        gp,
+        gn,
+        gv,
+        zprev,
+        zlast,
+        nodata,
+        latched,
+        rows,
+        synced,
+        iso_row,
+        stat_row,
+        bw,
+    )
+    return present, flag, usable_flag, calibrating
+
+
 @njit
 def closed_loop_kernel(
     n_steps: int,
@@ -996,36 +1241,14 @@ def closed_loop_kernel(
     held = np.zeros(NY)
     last_set = np.zeros(1, dtype=np.bool_)
     last = np.zeros(NY)
-    X = np.zeros(NXA)
-    Ps = np.zeros((NXA, NXA))
-    obs_s = np.zeros(OS_N, dtype=np.int64)
-    det_s = np.zeros(DS_N, dtype=np.int64)
-    sup_flag = np.zeros(1, dtype=np.bool_)
-    mvalid = np.empty(NY, dtype=np.bool_)
-    Xb = np.zeros((NM, NXA))
-    Psb = np.zeros((NM, NXA, NXA))
-    blind = np.zeros((NM, NY), dtype=np.bool_)
-    gp = np.zeros((NM, NY))
-    gn = np.zeros((NM, NY))
-    gv = np.zeros((NM, NY))
-    zprev = np.full((NM, NY), np.nan)
-    zlast = np.full((NM, NY), np.nan)
-    nodata = np.zeros(NY, dtype=np.int64)
-    latched = np.zeros(NY, dtype=np.bool_)
-    rows = np.array([1, 2, 3], dtype=np.int64)
-    synced = np.zeros(1, dtype=np.bool_)
-    iso_row = np.zeros(NY, dtype=np.bool_)
-    stat_row = np.full(NY, np.nan)
     hold = False  # lockstep in-process loop: the plant is never in its safe state
     sw_s = np.zeros(SS_N, dtype=np.int64)
     sw_last = np.zeros(1)
     guard_last = np.zeros(1)
     u_prev = 0.0
-    fw = observer_scratch()
-    bw = bank_scratch()
-    aw = adaptation.adapt_workspace(p_obs.shape[0])
-    X_prev = np.zeros(NXA)
-    Ps_prev = np.zeros((NXA, NXA))
+    fs = fdi_state(p_obs.shape[0])
+    iso_row = fs[FS_ISOLATED]
+    stat_row = fs[FS_STATISTIC]
     pws, pM, pJ, ppiv = workspace()
     xn = np.empty(5)
     for k in range(n):
@@ -1058,23 +1281,15 @@ def closed_loop_kernel(
             injected[k] = y[0] - healthy[0] if valid[0] else math.nan
         else:
             injected[k] = 0.0
-        # 2. Observer + detector (IsolatingObserver.process -> SupervisedObserver.process): the main observer
-        # gets the sample without the isolated pressure rows, the bank gets it whole.
-        for c in range(NY):
-            mvalid[c] = valid[c] and not latched[c]
-        k_before = obs_s[OS_K] if obs_s[OS_INIT] != 0 else -1
-        if ad_on:
-            for i in range(NXA):
-                X_prev[i] = X[i]
-                for j in range(NXA):
-                    Ps_prev[i, j] = Ps[i, j]
-        present, flag, usable_flag, calibrating = observer_process(
+        # 2. Observer, online estimate and isolation bank (IsolatingObserver.process, `fdi_step`).
+        present, flag, usable_flag, _calibrating = fdi_step(
             y,
-            mvalid,
+            valid,
             u_prev,
             hold,
             p_obs,
             qs,
+            qs_members,
             rs,
             C,
             ebar_col,
@@ -1084,92 +1299,18 @@ def closed_loop_kernel(
             state_scale2,
             obs_f,
             obs_i,
-            obs_s,
-            X,
-            Ps,
             det_f,
-            det_s,
-            sup_flag,
-            fw,
+            iso_f,
+            ad_on,
+            ad_freeze,
+            ad_state,
+            fs,
+            est[k],
         )
         x_pos = math.nan
         if present:
-            for i in range(NXA):
-                est[k, i] = X[i]
             flag_out[k] = flag
-            x_pos = X[1]  # the estimate of sample k, before a reconfiguration replaces the observer's state
-            if ad_on:  # 2a. Online parameter estimate (IsolatingObserver._adapt).
-                if k_before >= 0 and obs_s[OS_K] == k_before + 1:
-                    freeze = stat_row[1] >= ad_freeze or stat_row[2] >= ad_freeze or stat_row[3] >= ad_freeze
-                    adaptation.adapt_step(
-                        ad_state,
-                        freeze,
-                        X_prev,
-                        Ps_prev,
-                        X,
-                        fw[4],
-                        fw[5],
-                        fw[6],
-                        y,
-                        mvalid,
-                        u_prev,
-                        0 if hold else (1 if u_prev >= 0.0 else -1),
-                        calibrating,
-                        obs_f[OF_DT],
-                        obs_i[OI_SUBSTEPS],
-                        p_obs,
-                        qs,
-                        rs,
-                        C,
-                        ebar_col,
-                        obs_i[OI_FAULT_ROW],
-                        obs_f[OF_G],
-                        limits,
-                        obs_f[OF_CAL_GATE],
-                        obs_f[OF_CAL_JUMP],
-                        obs_f[OF_CAL_DRIFT],
-                        aw,
-                    )
-                else:
-                    adaptation.reset_sensitivity(ad_state)
-            # 2b. Sensor isolation (SensorIsolator.step).
-            isolator_step(
-                obs_s[OS_K],
-                calibrating,
-                flag,
-                X[NXA - 1],
-                y,
-                valid,
-                u_prev,
-                hold,
-                p_obs,
-                qs_members,  # the members' Q (isolation.member_process_noise)
-                rs,
-                C,
-                ebar_col,
-                limits,
-                ad_state[4],
-                obs_f,
-                obs_i,
-                iso_f,
-                X,
-                Ps,
-                Xb,
-                Psb,
-                blind,
-                gp,
-                gn,
-                gv,
-                zprev,
-                zlast,
-                nodata,
-                latched,
-                rows,
-                synced,
-                iso_row,
-                stat_row,
-                bw,
-            )
+            x_pos = est[k, 1]
             for c in range(NY):
                 iso_out[k, c] = iso_row[c]
                 iso_stat[k, c] = stat_row[c]
@@ -1198,3 +1339,95 @@ def closed_loop_kernel(
             x, xn = xn, x
         u_prev = guard_filter(u, guard_f, guard_last)
     return STATUS_OK, n
+
+
+# Events of `fdi_replay_kernel` per sample.
+EV_NONE = 0
+EV_START = 1  # the observer initialised on this sample (a stream starts)
+EV_RESTART = 2  # the observer failed on this sample and re-initialised from it (SupervisedObserver)
+EV_FAILED = 3  # the observer failed on this sample and could not re-initialise from it
+
+
+@njit
+def fdi_replay_kernel(
+    lo: int,
+    hi: int,
+    y: FloatArray,
+    valid: BoolArray,
+    u_prev: FloatArray,
+    p_obs: FloatArray,
+    qs: FloatArray,
+    qs_members: FloatArray,
+    rs: FloatArray,
+    C: FloatArray,
+    ebar_col: FloatArray,
+    limits: FloatArray,
+    inv_norm2: FloatArray,
+    measurement_noise: FloatArray,
+    state_scale2: FloatArray,
+    obs_f: FloatArray,
+    obs_i: IntArray,
+    det_f: FloatArray,
+    iso_f: FloatArray,
+    ad_on: bool,
+    ad_freeze: float,
+    ad_state: adaptation.AdaptState,
+    fs: FdiState,
+    est: FloatArray,
+    processed: BoolArray,
+    calibrating: BoolArray,
+    event: IntArray,
+    isolated: BoolArray,
+) -> int:
+    """IsolatingObserver.process over recorded samples k in [lo, hi) (`fdi_step` per sample, no hold);
+    returns where it stopped: after the first sample the observer initialised on (EV_START: the caller may
+    act on the new stream before going on), else hi.
+
+    y (n, 4), valid (n, 4): the samples as the observer node got them; u_prev (n,): the command of k-1 after
+    the plant's command guard. fs (`fdi_state`) and ad_state carry the filter, the bank and the estimate from
+    one call to the next (a recording is replayed in chunks). Outputs per sample (preallocated): est (n, 6)
+    X_(k|k) (NaN-filled), processed (n,) an estimate came out, calibrating (n,), event (n,) EV_* codes,
+    isolated (n, 4) the isolation output (False-filled).
+    """
+    obs_s = fs[FS_OBS]
+    iso_row = fs[FS_ISOLATED]
+    for k in range(lo, hi):
+        was = obs_s[OS_INIT] != 0
+        present, _flag, _usable, cal = fdi_step(
+            y[k],
+            valid[k],
+            u_prev[k],
+            False,
+            p_obs,
+            qs,
+            qs_members,
+            rs,
+            C,
+            ebar_col,
+            limits,
+            inv_norm2,
+            measurement_noise,
+            state_scale2,
+            obs_f,
+            obs_i,
+            det_f,
+            iso_f,
+            ad_on,
+            ad_freeze,
+            ad_state,
+            fs,
+            est[k],
+        )
+        if present:
+            processed[k] = True
+            calibrating[k] = cal
+            for c in range(NY):
+                isolated[k, c] = iso_row[c]
+            if not was:
+                event[k] = EV_START
+                return k + 1
+            if obs_s[OS_K] == 0:
+                event[k] = EV_RESTART
+        elif was:
+            event[k] = EV_FAILED
+    return hi

@@ -41,18 +41,21 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 
 from eha_bringup.bag.reader import SENSOR_TOPICS, Recording
 from eha_common.errors import EhaError
+from eha_observer.adaptation import AdaptationConfig
 from eha_observer.config import DetectorConfig, ObserverConfig
 from eha_observer.detector import detect
 from eha_observer.ekbuio import Ekbuio, Estimate
 from eha_observer.errors import ObserverError
+from eha_observer.isolation import IsolationConfig
 from eha_observer.uio import DS as DS_IDX
 from eha_observer.uio import XP as XP_IDX
 from eha_observer.uio import V as V_IDX
@@ -108,6 +111,7 @@ class Replay:
     streams: tuple[tuple[int, int], ...]
     failures: tuple[str, ...] = ()
     starts: tuple[StreamStart, ...] = ()  # per segment: where and how the observer started
+    isolated: BoolArray | None = None  # (n, 4) sensors the bank isolated; None: replayed without the bank
 
     @property
     def evaluable(self) -> BoolArray:
@@ -185,6 +189,31 @@ def segment_start(rec: Recording, start: int, rule: str = "auto") -> str:
     return "config" if int(rec.stamp_ns[start]) == 0 else "recording"
 
 
+@dataclass(frozen=True)
+class Diagnosis:
+    """The parts of the observer node around the EKBUIO that change its d^s (config/observer.yaml):
+    the isolation bank (an isolated pressure row leaves the main observer; its statistics pause the
+    estimate) and the online parameter estimate (it rewrites the model the observer predicts with). The
+    detector's settings act on the flag and the bank's position row only, never on d^s."""
+
+    isolation: IsolationConfig
+    adaptation: AdaptationConfig
+    detector: DetectorConfig
+
+    @property
+    def acts(self) -> bool:
+        """The bank or the estimate runs: d^s is the whole stack's, not the bare EKBUIO's."""
+        return bool(self.isolation.enabled or self.adaptation.active)
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any]) -> Diagnosis:
+        return cls(
+            IsolationConfig.from_params(values),
+            AdaptationConfig.from_params(values),
+            DetectorConfig.from_params(values),
+        )
+
+
 def replay(
     rec: Recording,
     config: ObserverConfig,
@@ -192,16 +221,22 @@ def replay(
     progress: Callable[[int], None] | None = None,
     command_policy: str = "clamp",
     initial: str = "auto",
+    diagnosis: Diagnosis | None = None,
 ) -> Replay:
-    """Run the observer core over `rec` as the observer node does (module docstring, step 1).
+    """Run the observer over `rec` as the observer node does (module docstring, step 1).
 
     Per segment (a stream the node sees without a restart): initialise as `segment_start(rec, seg.start,
     initial)` says, at the first sample where that succeeds (from the recording: the first whose position
-    reading is usable), then the compiled batch `Ekbuio.run` chunk by chunk. A chunk that fails, or whose
-    covariance the node's `step` would reject as diverged, is redone sample by sample with the node's rule
-    (eha_observer.supervisor): on an ObserverError the filter and the detector reset and re-initialise from
-    the same sample's measurements (a new stream). Commands pass the plant's guard (`guarded_u_prev`).
+    reading is usable), then chunk by chunk. With a `diagnosis` whose bank or online estimate runs
+    (`Diagnosis.acts`, the node's defaults) that is the compiled twin of the node's whole stack,
+    IsolatingObserver (`_replay_stack`); otherwise the compiled batch `Ekbuio.run`, where a chunk that fails,
+    or whose covariance the node's `step` would reject as diverged, is redone sample by sample. Either way
+    the node's rule (eha_observer.supervisor) holds: on an ObserverError the filter and the detector reset
+    and re-initialise from the same sample's measurements (a new stream). Commands pass the plant's guard
+    (`guarded_u_prev`).
     """
+    if diagnosis is not None and diagnosis.acts:
+        return _replay_stack(rec, config, plant, diagnosis, progress, command_policy, initial)
     n = rec.n
     d = np.full(n, np.nan)
     pos = np.full(n, np.nan)
@@ -290,6 +325,99 @@ def replay(
     return Replay(d, pos, processed, calibrating, tuple(streams), tuple(failures), tuple(starts))
 
 
+def _replay_stack(
+    rec: Recording,
+    config: ObserverConfig,
+    plant: PlantParams,
+    diagnosis: Diagnosis,
+    progress: Callable[[int], None] | None,
+    command_policy: str,
+    initial: str,
+) -> Replay:
+    """`replay` through the node's whole stack: IsolatingObserver (EKBUIO + detector, online estimate,
+    isolation bank) over the recording, by its compiled twin (eha_bringup.scenario.fused_kernels.fdi_step,
+    proven equal to the Python stack bit for bit by test_tune_core.py)."""
+    from eha_bringup.scenario import fused_kernels as fk
+    from eha_bringup.scenario.fused import pack_fdi
+    from eha_observer.isolation import make_adapter
+
+    n = rec.n
+    est = np.full((n, fk.NXA), np.nan)
+    processed = np.zeros(n, dtype=np.bool_)
+    calibrating = np.zeros(n, dtype=np.bool_)
+    event = np.zeros(n, dtype=np.int64)
+    isolated = np.zeros((n, fk.NY), dtype=np.bool_)
+    streams: list[tuple[int, int]] = []
+    failures: list[str] = []
+    starts: list[StreamStart] = []
+    u_prev = np.ascontiguousarray(guarded_u_prev(rec, plant.command_limit, command_policy), dtype=np.float64)
+    y = np.ascontiguousarray(rec.y, dtype=np.float64)
+    valid = np.ascontiguousarray(rec.valid, dtype=np.bool_)
+    live = _live_observer_state(rec)
+    for seg in rec.segments:
+        obs = Ekbuio(config, plant)  # a fresh node per segment: filter, bank and estimate start anew
+        fdi = pack_fdi(obs, diagnosis.detector, diagnosis.isolation, make_adapter(diagnosis.adaptation, obs))
+        fs = fk.fdi_state(fdi.p_obs.size)
+        obs_s = cast(IntArray, fs[fk.FS_OBS])
+        rule = segment_start(rec, seg.start, initial)
+        if rule == "recording":
+            obs_s[fk.OS_FROM_SENSOR] = 1  # x_p from the first usable reading, not the configured rest position
+        start: int | None = None
+        align: int | None = None
+        i = seg.start
+        while i < seg.stop:
+            j = min(i + CHUNK, seg.stop)
+            if align is not None and i <= align < j:
+                j = align + 1  # the chunk ends at the alignment sample
+            stop = fk.fdi_replay_kernel(
+                i,
+                j,
+                y,
+                valid,
+                u_prev,
+                *fdi.constants(),
+                fdi.ad_on,
+                fdi.ad_freeze,
+                fdi.ad_state,
+                fs,
+                est,
+                processed,
+                calibrating,
+                event,
+                isolated,
+            )
+            for k in (np.flatnonzero(event[i:stop]) + i).tolist():
+                ev = int(event[k])
+                if ev == fk.EV_START:
+                    start = k
+                    starts.append(StreamStart(k, rule, float(rec.t[k]), int(rec.stamp_ns[k]), float(y[k, 0])))
+                    if rule == "recording" and live is not None:
+                        align = _first_live_sample(live, k + config.calibration_steps, seg.stop)
+                    continue
+                failures.append(
+                    f"{rec.name}: observer failed at t = {rec.t[k]:.3f} s (prediction or update failed, or the "
+                    "covariance diverged); " + ("re-initialised" if ev == fk.EV_RESTART else "not re-initialised")
+                )
+                if start is not None:
+                    streams.append((start, k))
+                start = k if ev == fk.EV_RESTART else None
+            if align is not None and stop == align + 1:
+                if live is not None and processed[align] and obs_s[fk.OS_INIT] != 0:
+                    X = cast(FloatArray, fs[fk.FS_X])
+                    take_live_state(X, live, align)
+                    est[align] = X
+                    starts[-1] = replace(starts[-1], aligned_k=align, aligned_t=float(rec.t[align]))
+                align = None
+            if progress is not None:
+                progress(stop - i)
+            i = stop
+        if start is not None:
+            streams.append((start, seg.stop))
+    d = est[:, DS_IDX].copy()
+    pos = est[:, XP_IDX].copy()
+    return Replay(d, pos, processed, calibrating, tuple(streams), tuple(failures), tuple(starts), isolated)
+
+
 @dataclass(frozen=True)
 class LiveObserverState:
     """The live observer's published estimate in a recording, (n,) each, NaN where not recorded:
@@ -328,11 +456,16 @@ def align_to_live_observer(obs: Ekbuio, live: LiveObserverState, k: int) -> tupl
     covariance (not published).
     """
     X, Ps = obs.scaled_state()
+    take_live_state(X, live, k)
+    obs.load_state(X, Ps)
+    return float(X[DS_IDX]), float(X[XP_IDX])
+
+
+def take_live_state(X: FloatArray, live: LiveObserverState, k: int) -> None:
+    """X (6,) SI with x_p, d^s (and v where recorded) replaced by the live observer's of sample k, in place."""
     X[XP_IDX], X[DS_IDX] = live.position[k], live.sensor_fault[k]
     if math.isfinite(float(live.velocity[k])):
         X[V_IDX] = live.velocity[k]
-    obs.load_state(X, Ps)
-    return float(X[DS_IDX]), float(X[XP_IDX])
 
 
 # ---- labels ----------------------------------------------------------------------------------------
@@ -937,6 +1070,7 @@ def tune(
     command_policy: str = "clamp",
     replays: dict[tuple[float, float], dict[str, Replay]] | None = None,
     initial: str = "auto",
+    diagnosis: Diagnosis | None = None,
 ) -> TuneResult:
     """Replay every recording once per (q_scale, r_scale), sweep kappa x persistence, recommend (module docstring).
 
@@ -947,6 +1081,8 @@ def tune(
         `result.replays` of an earlier call with the same observer settings: a new kappa / persistence sweep
         over them runs no filter at all. Missing ones are replayed.
     initial : how each replay starts ('auto' | 'config' | 'recording', `segment_start`).
+    diagnosis : the node's isolation bank and online estimate (`Diagnosis.from_params` of the observer's
+        parameters): the replays run the node's whole stack; None replays the bare EKBUIO.
     """
     grid = grid or Grid()
     options = options or Options()
@@ -966,7 +1102,9 @@ def tune(
         cfg = scaled_config(config, q, r)
         have = given.get((q, r), {})
         replays[(q, r)] = {
-            rec.name: have[rec.name] if rec.name in have else replay(rec, cfg, plant, progress, command_policy, initial)
+            rec.name: have[rec.name]
+            if rec.name in have
+            else replay(rec, cfg, plant, progress, command_policy, initial, diagnosis)
             for rec in recordings
         }
     base = replays[grid.noise_settings()[0]]
