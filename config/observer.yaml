@@ -49,7 +49,7 @@ observer:
       dropout_samples: 20         # samples  no usable reading this long: the sensor is isolated
       pressure_process_noise: 3.0e+12  # Pa^2/s bank members' Q on P1, Ph, Pr (0.55 bar per 1 ms step): model uncertainty (docs/observer.md "Model mismatch")
     adaptation:                   # docs/observer.md "Model mismatch": online effective-parameter factors (Ljung 1979 RPEM)
-      enabled: false              #          estimate them and feed the observer's and the bank's model (recommended on a rig: docs/observer.md "Status")
+      enabled: true               #          estimate them and feed the observer's and the bank's model (docs/observer.md "Model mismatch")
       bulk_modulus_std: 0.3       #          prior std of the effective bulk-modulus factor (0 = not estimated)
       friction_std: 0.3           #          prior std of the friction factor (viscous, Coulomb, stiction)
       load_std: 0.5               #          prior std of the external-load factor
