@@ -63,6 +63,7 @@ observer:
       during_calibration: true    #          factors updated during the start-up calibration too (measured better on the sine)
       inflate_residuals: false    #          add H P_theta H^T to the bank's residual variance (measured: worse, see docs)
       min_speed: 0.005            # m/s      factors updated only in motion (at rest: stiction band, not identifiable)
+      max_rate: 2.0               # 1/s      largest change of a factor per second (trust region of the linearised step)
       freeze_ratio: 0.5           #          no adaptation while a bank statistic is above 0.5 of its threshold
     health:                       # docs/safety.md
       max_covariance_trace: 100.0 #          normalised trace of P above this (or non-finite): reset from the measurements

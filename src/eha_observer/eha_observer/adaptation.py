@@ -14,8 +14,19 @@ observer's pressure innovations. Per sample k, after the main observer's step (a
         X_(k-1|k-1) + eps Psi_j(k-1|k-1) with theta + eps e_j, minus the nominal step, over eps;
     H = -d nu / d theta  (pressure rows, 3 x n)                                   sensitivity of the prediction
     A = H P_t H^T + S_k,  K_t = P_t H^T A^-1                                      S_k: the innovation covariance
-    theta <- clip(theta + K_t nu_k, [min, max]),  P_t <- P_t - K_t H P_t + Q_t dt (random walk, slow drift)
+    d = K_t nu_k,  alpha = min(1, max_rate dt / max_j |d_j|)                       trust region of the step
+    theta <- clip(theta + alpha d, [min, max]),  P_t <- P_t - (2 alpha - alpha^2) K_t H P_t + Q_t dt
     p[group_j] = p_nominal[group_j] * theta_j                                      for the next prediction
+
+The trust region: the update is a linearisation (H at the current theta and state), good for a small step
+only; at a breakaway from the stiction band or through the start-up transient one sample's innovation can
+ask for a step of a whole prior standard deviation, which the linearisation does not support (measured: the
+bulk-modulus factor 1 -> 0.3 and the load factor 1 -> 2.7 within 10 ms of a breakaway on a plant with 0.6 x
+the nominal bulk modulus, then frozen there by the bank's statistics). A rig's effective parameters drift
+slowly, so the step is shortened to at most max_rate dt per factor (alpha scales the whole step, keeping its
+direction), and the covariance is corrected for the shortened gain alpha K_t (Joseph form of a suboptimal
+gain: P - 2 alpha K H P + alpha^2 K A K^T with K A K^T = K H P), as a damped Gauss-Newton step is in
+Levenberg-Marquardt.
     mv_c = (H P_t H^T)_cc                                          model variance left in each pressure row
 
 The bank adds mv to the variance its residuals are normalised by (bank.bank_step): the residual test accounts
@@ -80,6 +91,7 @@ S_FLOOR = 5
 S_VMIN = 6
 S_INFLATE = 7
 S_CAL = 8
+S_MAX_STEP = 9
 
 
 @dataclass(frozen=True)
@@ -98,6 +110,8 @@ class AdaptationConfig:
     during_calibration : update the factors during the start-up calibration as well
     min_speed : the factors are updated only while |v| >= min_speed (m/s): at rest friction and load are not
         identifiable (stiction band)
+    max_rate : largest change of a factor per second of updates (trust region of the linearised step, 1/s;
+        module docstring)
     """
 
     enabled: bool = False
@@ -110,6 +124,7 @@ class AdaptationConfig:
     innovation_scale: float = 1.0
     uncertainty_floor: float = 0.0
     min_speed: float = 0.005
+    max_rate: float = 2.0
     inflate_residuals: bool = False
     during_calibration: bool = True
 
@@ -126,10 +141,13 @@ class AdaptationConfig:
             "innovation_scale",
             "uncertainty_floor",
             "min_speed",
+            "max_rate",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ObserverConfigError(f"parameter 'adaptation.{name}' = {v!r} must be finite and >= 0")
+        if not self.max_rate > 0.0:
+            raise ObserverConfigError("parameter 'adaptation.max_rate' must be > 0")
         if not self.perturbation > 0.0:
             raise ObserverConfigError("parameter 'adaptation.perturbation' must be > 0")
         if not (0.0 < self.factor_min < 1.0 < self.factor_max and math.isfinite(self.factor_max)):
@@ -163,6 +181,7 @@ class AdaptationConfig:
             innovation_scale=float(values["adaptation.innovation_scale"]),
             uncertainty_floor=float(values["adaptation.uncertainty_floor"]),
             min_speed=float(values["adaptation.min_speed"]),
+            max_rate=float(values["adaptation.max_rate"]),
             inflate_residuals=bool(values["adaptation.inflate_residuals"]),
             during_calibration=bool(values["adaptation.during_calibration"]),
         )
@@ -201,6 +220,7 @@ def adapt_state(config: AdaptationConfig, p_nominal: FloatArray, dt: float) -> A
             config.min_speed,
             1.0 if config.inflate_residuals else 0.0,
             1.0 if config.during_calibration else 0.0,
+            config.max_rate * dt,
         ],
         dtype=np.float64,
     )
@@ -377,11 +397,20 @@ def adapt_step(
             for a in range(m):
                 v[a] = nu[rows[a]]
             kernels.cho_solve(L, v, zz)  # A^-1 nu
-            for j in range(n):  # theta += P_t H^T A^-1 nu
+            step = pj[NTH_MAX : NTH_MAX + n]  # pj is free scratch here (n_params > 2 NTH_MAX)
+            big = 0.0
+            for j in range(n):  # d = P_t H^T A^-1 nu
                 s = 0.0
                 for a in range(m):
                     s += HP[a, j] * zz[a]
-                theta[j] = min(max(theta[j] + s, settings[S_MIN]), settings[S_MAX])
+                step[j] = s
+                big = max(big, abs(s))
+            alpha = 1.0
+            if big > settings[S_MAX_STEP]:
+                alpha = settings[S_MAX_STEP] / big  # trust region: the whole step shortened, its direction kept
+            shrink = alpha * (2.0 - alpha)
+            for j in range(n):
+                theta[j] = min(max(theta[j] + alpha * step[j], settings[S_MIN]), settings[S_MAX])
             # P_t <- P_t - (H P_t)^T A^-1 (H P_t), one column of A^-1 (H P_t) at a time.
             col = vecs[2, :m]
             sol = vecs[1, :m]
@@ -395,7 +424,7 @@ def adapt_step(
                         s += HP[a, t] * sol[a]
                     pj[t] = s  # row j of the correction (pj is free scratch here)
                 for t in range(n):
-                    Pt[j, t] -= pj[t]
+                    Pt[j, t] -= shrink * pj[t]
             for j in range(n):  # symmetric by construction; keep it so against rounding
                 for t in range(j + 1, n):
                     s = 0.5 * (Pt[j, t] + Pt[t, j])

@@ -341,6 +341,16 @@ SPECS: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     ParamSpec(
+        "adaptation.max_rate",
+        "double",
+        "largest change of a factor per second of updates: trust region of the linearised update (a breakaway or"
+        " the start-up transient does not move a factor by its prior std in a few samples)",
+        "1/s",
+        1e-6,
+        1e6,
+        read_only=True,
+    ),
+    ParamSpec(
         "adaptation.freeze_ratio",
         "double",
         "adaptation pauses while a bank statistic is above this share of its threshold (a fault is not learnt)",

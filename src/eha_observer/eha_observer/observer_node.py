@@ -39,7 +39,7 @@ from scipy.stats import chi2
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Bool, String
 
-from eha_common import messages, topics, wire
+from eha_common import messages, topics
 from eha_common.command_guard import CommandGuard, CommandStatus
 from eha_common.input_guard import InputGuard
 from eha_common.matched import matched_subscriptions
@@ -187,6 +187,9 @@ class ObserverNode(Node):
         self._pub_pressures = guard.create_publisher(JointState, topics.ESTIMATE_PRESSURES, topics.RELIABLE_QOS)
         self._pub_fault = guard.create_publisher(JointState, topics.FAULT_ESTIMATE, topics.RELIABLE_QOS)
         self._pub_flag = guard.create_publisher(Bool, topics.FAULT_FLAG, topics.LATCHED_QOS)
+        # The isolation outputs and the online estimate carry the writer's tag too (docs/security.md).
+        self._pub_isolation = guard.create_publisher(JointState, topics.ISOLATION, topics.RELIABLE_QOS)
+        self._pub_model = guard.create_publisher(JointState, MODEL_PARAMETERS, topics.RELIABLE_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.RELIABLE_QOS)
         guard.subscribe(JointState, topics.POSITION, self._on_position, topics.SENSOR_READER_QOS)
         for ch, name in enumerate(topics.PRESSURES, start=1):
@@ -482,13 +485,10 @@ class ObserverNode(Node):
         self.isolator = SensorIsolator(IsolationConfig.from_params(values))
         self.adapter = make_adapter(AdaptationConfig.from_params(values), self.observer)
         self.fdi = IsolatingObserver(self.supervisor, self.isolator, self.adapter)
-        self._pub_model = self.create_publisher(JointState, MODEL_PARAMETERS, topics.RELIABLE_QOS)
         self._last_stamp_ns = 0
         self._iso_cache: OrderedDict[int, JointState] = OrderedDict()
         self._isolated_names: str | None = None  # last value on ISOLATED_SENSORS (None: nothing sent yet)
         self._isolated_since: dict[str, float] = {}  # sensor -> sample time s of its isolation
-        self._pub_isolation = self.create_publisher(JointState, topics.ISOLATION, topics.RELIABLE_QOS)
-        wire.publish_encoded(self._pub_isolation)
         self._pub_isolated = self.create_publisher(String, topics.ISOLATED_SENSORS, topics.LATCHED_QOS)
 
     def _publish_isolation(self, stamp_ns: int, iso: IsolationOutput) -> None:

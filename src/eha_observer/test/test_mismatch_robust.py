@@ -3,7 +3,8 @@
 - the settings are validated with errors that name the parameter;
 - `apply_factors` scales exactly the entries of each group (hand-built reference);
 - one `adapt_step` = the extended-Kalman parameter update of Ljung (1979) computed with numpy from the same
-  sensitivity H and innovation (tolerance 1e-12 relative: the kernel uses a Cholesky solve, numpy an inverse);
+  sensitivity H and innovation (tolerance 1e-12 relative: the kernel uses a Cholesky solve, numpy an inverse),
+  whole or shortened by the trust region (max_rate) with the covariance of the shortened gain;
 - the sensitivity H of the kernel = a central finite difference of the observer's own step in the factor
   (from the same state, Psi = 0: the first sample), within 1 % (eps = 1e-3 forward difference vs central);
 - the bank's residual normalisation with a model variance mv: z(mv) = z(0) sqrt(s / (s + mv)) exactly;
@@ -38,6 +39,7 @@ ON = AdaptationConfig(enabled=True, inflate_residuals=True)  # the model varianc
         ({"factor_min": 1.2}, "adaptation.factor_min"),
         ({"perturbation": 0.0}, "adaptation.perturbation"),
         ({"random_walk": math.nan}, "adaptation.random_walk"),
+        ({"max_rate": 0.0}, "adaptation.max_rate"),
     ],
 )
 def test_bad_settings_are_refused_by_name(changes: dict[str, object], name: str) -> None:
@@ -59,22 +61,26 @@ def test_factors_scale_exactly_their_groups() -> None:
     assert ON.factors == ("bulk_modulus", "friction", "load")  # valve area off by default (std 0)
 
 
-def _moving_observer() -> tuple[IsolatingObserver, ParameterAdapter, float, np.ndarray]:
+def _moving_observer(config: AdaptationConfig = ON) -> tuple[IsolatingObserver, ParameterAdapter, float, np.ndarray]:
     """An isolating observer with adaptation, initialised on a steadily extending piston (6 V)."""
     obs = make_observer()
     params = obs.params
     ss = steady_state(params, 6.0)
     y0 = np.array([0.25, ss.p1, ss.p_head, ss.p_rod])
     sup = SupervisedObserver(obs, FaultDetector())
-    adapter = make_adapter(ON, obs)
+    adapter = make_adapter(config, obs)
     assert adapter is not None
     fdi = IsolatingObserver(sup, SensorIsolator(), adapter)
     fdi.process(y0, None, 6.0)
     return fdi, adapter, 6.0, y0
 
 
-def test_one_update_is_the_extended_kalman_parameter_update() -> None:
-    fdi, adapter, u, y0 = _moving_observer()
+@pytest.mark.parametrize("max_rate", [1e6, 2.0, 0.5])
+def test_one_update_is_the_extended_kalman_parameter_update(max_rate: float) -> None:
+    """max_rate 1e6: the full step; 2 and 0.5 per s: the trust region shortens it to max_rate dt on the largest
+    factor (alpha), the covariance takes the suboptimal gain alpha K (P - (2 alpha - alpha^2) K H P)."""
+    config = ON.replace(max_rate=max_rate)
+    fdi, adapter, u, y0 = _moving_observer(config)
     obs = fdi.supervised.observer
     X_prev, Ps_prev = obs.scaled_state()
     theta0 = adapter.factors
@@ -88,8 +94,15 @@ def test_one_update_is_the_extended_kalman_parameter_update() -> None:
     nu = est.innovation[1:]
     A = H @ Pt0 @ H.T + S
     K = Pt0 @ H.T @ np.linalg.inv(A)
-    theta_ref = np.clip(theta0 + K @ nu, ON.factor_min, ON.factor_max)
-    Pt_ref = Pt0 - K @ H @ Pt0 + np.eye(theta0.size) * ON.random_walk**2 * obs.config.sample_period
+    d = K @ nu
+    limit = max_rate * obs.config.sample_period
+    alpha = min(1.0, limit / np.max(np.abs(d)))
+    assert bool(alpha == 1.0) is (max_rate == 1e6)  # this innovation asks for more than 2e-3 per sample
+    theta_ref = np.clip(theta0 + alpha * d, ON.factor_min, ON.factor_max)
+    shrink = alpha * (2.0 - alpha)
+    Pt_ref = Pt0 - shrink * K @ H @ Pt0 + np.eye(theta0.size) * ON.random_walk**2 * obs.config.sample_period
+    if alpha < 1.0:
+        assert np.max(np.abs(adapter.factors - theta0)) == pytest.approx(limit, rel=1e-12)
     np.testing.assert_allclose(adapter.factors, theta_ref, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(adapter.state[1], Pt_ref, rtol=1e-9, atol=1e-15)
     # the observer predicts the next sample with the new factors: p = p_nominal * theta on each group

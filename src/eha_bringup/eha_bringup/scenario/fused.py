@@ -120,6 +120,7 @@ _OBSERVER_PARAMS = frozenset(
         "adaptation.inflate_residuals",
         "adaptation.load_std",
         "adaptation.min_speed",
+        "adaptation.max_rate",
         "adaptation.perturbation",
         "adaptation.random_walk",
         "adaptation.valve_area_std",
