@@ -10,6 +10,8 @@ estimate on (`observer.adaptation.enabled`, eha_observer.adaptation; docs/observ
 - on the sine, mismatch cases that the estimate handles (listed in the test) give 0 wrong isolations and 0
   position flags over several seeds, where the nominal observer without the estimate isolates healthy
   pressure sensors (asserted too, so the case is one that needs the estimate);
+- the trust region of the update (max_rate) keeps a breakaway in the start-up from moving the estimate to a
+  bound (a control without it does), and the estimate converges instead;
 - a pressure-sensor bias (+5 bar) and a stuck transducer on a mismatched plant (bulk modulus 0.6x) are
   still isolated, first, within the catalogue's bound (100 ms), with no other isolation in the
   second after the onset. (Later, on the reconfigured bank of two members, a healthy sensor may still be
@@ -87,6 +89,26 @@ def _sine_params(plant_overrides: dict[str, Any], seed: int, observer: dict[str,
     return inprocess_params(sc, "none", duration, ov)
 
 
+def _factor_history(
+    monkeypatch: pytest.MonkeyPatch, params: Any, seconds: float
+) -> tuple[np.ndarray, LoopLog, ClosedLoop]:
+    """The factors after every update of the estimate (n_updates, n), the run's log and the step-by-step runner."""
+    from eha_observer.isolation import IsolatingObserver
+
+    history: list[np.ndarray] = []
+    adapt = IsolatingObserver._adapt
+
+    def recording(self: IsolatingObserver, *args: Any, **kwargs: Any) -> None:
+        adapt(self, *args, **kwargs)
+        assert self.adapter is not None
+        history.append(np.array(self.adapter.factors))
+
+    monkeypatch.setattr(IsolatingObserver, "_adapt", recording)
+    loop = ClosedLoop(params)
+    log = loop.run(seconds)
+    return np.array(history), log, loop
+
+
 @pytest.mark.parametrize(
     ("factors", "index", "truth", "tolerance"),
     [
@@ -103,28 +125,33 @@ def test_estimate_converges_to_the_plant(
     """The factor's mean over the second half of 20 s is within `tolerance` of the plant's; its value at the end
     within 3 of its own standard errors (the random walk keeps the estimate moving by about one std: on the
     load 1.5x plant it was 1.408 at 20 s with std 0.037, 1.437 on the mean over 10-20 s)."""
-    from eha_observer.isolation import IsolatingObserver
-
-    history: list[np.ndarray] = []
-    adapt = IsolatingObserver._adapt
-
-    def recording(self: IsolatingObserver, *args: Any, **kwargs: Any) -> None:
-        adapt(self, *args, **kwargs)
-        assert self.adapter is not None
-        history.append(np.array(self.adapter.factors))
-
-    monkeypatch.setattr(IsolatingObserver, "_adapt", recording)
     params, seconds = _sine_params(plant(**factors), 1, ON, 20.0)
-    loop = ClosedLoop(params)
-    loop.run(seconds)
+    history, _log, loop = _factor_history(monkeypatch, params, seconds)
     adapter = loop.fdi.adapter
     assert adapter is not None and adapter.names == ("bulk_modulus", "friction", "load")
-    late = np.array(history)[len(history) // 2 :].mean(axis=0)
+    late = history[len(history) // 2 :].mean(axis=0)
     assert abs(late[index] - truth) <= tolerance, late
     assert abs(adapter.factors[index] - truth) <= 3.0 * adapter.std[index], (adapter.factors, adapter.std)
     others = [j for j in range(3) if j != index]  # the factors of the parameters that are nominal stay near 1
     assert np.all(np.abs(late[others] - 1.0) <= 0.1), late
     assert np.all(np.abs(adapter.factors[others] - 1.0) <= 0.1), adapter.factors
+
+
+def test_the_trust_region_keeps_a_breakaway_from_running_the_estimate_away(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A rig_mismatch run (bulk modulus 0.6x, sine, seed 6): 43 ms after the start the observer's velocity
+    breaks away (-30 mm/s) while the piston is still at rest. Without the trust region (max_rate 1e6) that
+    breakaway moves the bulk-modulus factor to its bound 0.3 within 0.1 s (the control); with the default
+    (2 per s) the factor never leaves [0.5, 1.1] and is within 0.1 of the plant's 0.6 after 4 s, the
+    other two within 0.15 of 1, and no pressure sensor is isolated."""
+    params, _ = _sine_params(plant(bulk_modulus_max=0.6), 6, {}, 4.0)
+    hist, log, _ = _factor_history(monkeypatch, params, 4.0)
+    assert hist.shape[1] == 3
+    assert hist[:, 0].min() >= 0.5 and hist[:, 0].max() <= 1.1, (hist[:, 0].min(), hist[:, 0].max())
+    assert abs(hist[-1, 0] - 0.6) <= 0.1 and np.all(np.abs(hist[-1, 1:] - 1.0) <= 0.15), hist[-1]
+    assert not log.isolated[:, 1:].any()
+    control, _ = _sine_params(plant(bulk_modulus_max=0.6), 6, {"adaptation.max_rate": 1e6}, 0.2)
+    hist_c, _, _ = _factor_history(monkeypatch, control, 0.2)
+    assert hist_c[:, 0].min() <= 0.35, hist_c[:, 0].min()
 
 
 def _counts(log: LoopLog) -> tuple[int, int]:

@@ -266,7 +266,9 @@ def test_replay_through_the_stack_equals_the_isolating_observer_fed_like_the_nod
     assert rep.isolated is not None
     np.testing.assert_array_equal(rep.isolated, isolated)
     assert rep.isolated[1000:1800, 1].any() and not rep.isolated[:1200, 1:].any()  # p1 isolated after its fault
-    assert abs(factors[0][0] - 1.0) > 0.05  # the estimate moved: this is not the nominal model's d^s
+    # The estimate moved (the trust region lets it go at most 2 per s: ~0.03 in 1.8 s of this run), so this is
+    # not the nominal model's d^s: the bare replay's differs.
+    assert np.max(np.abs(factors[0] - 1.0)) > 0.01, factors[0]
     bare = tuning.replay(rec, cfg, plant)
     assert bare.isolated is None and np.nanmax(np.abs(bare.d - rep.d)) > 1e-4
 

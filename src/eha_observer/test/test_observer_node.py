@@ -53,6 +53,9 @@ def _core(run: ClosedLoopRun, valid: np.ndarray) -> RunResult:
     return make_observer(cfg).run(run.measured, run.u_prev, valid)
 
 
+NO_ESTIMATE = Parameter("adaptation.enabled", value=False)
+
+
 class Rig(testing.NodeRig[ObserverNode]):
     """A fake plant (sensor + command publishers) and a recorder of every observer output."""
 
@@ -112,7 +115,8 @@ class Rig(testing.NodeRig[ObserverNode]):
 @pytest.fixture
 def rig(ctx: Context) -> Iterator[Rig]:
     # A generous timeout: a part delayed by a busy CPU must not be mistaken for a dropout.
-    r = Rig(ctx, [Parameter("calibration_time", value=CAL), Parameter("sample_timeout", value=0.3)])
+    # The reference is the EKBUIO without the online estimate (the node with it: test_observer_node_adaptation.py).
+    r = Rig(ctx, [Parameter("calibration_time", value=CAL), Parameter("sample_timeout", value=0.3), NO_ESTIMATE])
     try:
         yield r
     finally:
@@ -276,7 +280,7 @@ def test_realtime_gap_is_predicted_over(run: ClosedLoopRun) -> None:
     # (a catch-up step: no sensor sample has its stamp and a newer one is in).
     t0 = 1_700_000_000_000_000_000
     with testing.private_context() as ctx:
-        rig = Rig(ctx, [Parameter("clock_mode", value="realtime"), Parameter("sample_timeout", value=0.3)])
+        rig = Rig(ctx, [Parameter("clock_mode", value="realtime"), Parameter("sample_timeout", value=0.3), NO_ESTIMATE])
         try:
             for k in range(40):
                 if k > 0:

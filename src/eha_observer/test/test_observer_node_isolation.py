@@ -46,7 +46,9 @@ class IsoRig(Rig):
 
 @pytest.fixture
 def rig(ctx: Context) -> Iterator[IsoRig]:
-    r = IsoRig(ctx, [Parameter("calibration_time", value=CAL), Parameter("sample_timeout", value=0.3)])
+    # The reference is the bank without the online estimate (with it: test_observer_node_adaptation.py).
+    no_estimate = Parameter("adaptation.enabled", value=False)
+    r = IsoRig(ctx, [Parameter("calibration_time", value=CAL), Parameter("sample_timeout", value=0.3), no_estimate])
     try:
         yield r
     finally:

@@ -36,7 +36,16 @@ def _stamp(msg, ns: int) -> None:  # type: ignore[no-untyped-def]
 class Rig(testing.NodeRig[ObserverNode]):
     def __init__(self, ctx: Context) -> None:
         super().__init__(
-            ctx, ObserverNode(context=ctx, parameter_overrides=[Parameter("calibration_time", value=0.1)]), "fake_plant"
+            ctx,
+            ObserverNode(
+                context=ctx,
+                # the reference is the EKBUIO without the online estimate (with it: test_observer_node_adaptation.py)
+                parameter_overrides=[
+                    Parameter("calibration_time", value=0.1),
+                    Parameter("adaptation.enabled", value=False),
+                ],
+            ),
+            "fake_plant",
         )
         self.position = self.peer.create_publisher(JointState, topics.POSITION, topics.SENSOR_QOS)
         self.pressures = [self.peer.create_publisher(FluidPressure, t, topics.SENSOR_QOS) for t in topics.PRESSURES]

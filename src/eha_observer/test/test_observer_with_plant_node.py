@@ -44,6 +44,8 @@ def test_lockstep_ring_with_the_plant_node() -> None:
             parameter_overrides=[
                 Parameter("calibration_time", value=0.1),
                 Parameter("sample_timeout", value=1.0),
+                # the reference is the EKBUIO without the online estimate (with it: test_observer_node_adaptation.py)
+                Parameter("adaptation.enabled", value=False),
                 Parameter("sources.controller", value=CTL),
             ],
         )

@@ -370,7 +370,7 @@ class FaultTerms:
 class FdiArrays:
     """The FDI twin's constants and estimate state (fused_kernels.fdi_step), packed by `pack_fdi`.
 
-    `constants()` are the arguments p_obs .. iso_f of fdi_step in order; p_obs and ad_state are the run's
+    `constants()` is the FdiConstants tuple of fdi_step (p_obs .. iso_f); p_obs and ad_state are the run's
     own copies (the online estimate rewrites them), so the packed objects stay as they were.
     """
 
@@ -392,24 +392,7 @@ class FdiArrays:
     ad_freeze: float
     ad_state: Any  # adaptation.AdaptState
 
-    def constants(
-        self,
-    ) -> tuple[
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        FloatArray,
-        npt.NDArray[np.int64],
-        FloatArray,
-        FloatArray,
-    ]:
+    def constants(self) -> fk.FdiConstants:
         return (
             self.p_obs,
             self.qs,
@@ -616,7 +599,7 @@ class FusedLoop:
             terms.active,
             np.array(plant._faults._zeros, dtype=np.float64),
             ref,
-            *fdi.constants(),
+            fdi.constants(),
             sw_f,
             ctl_f,
             ctl_s,

@@ -924,6 +924,27 @@ def guard_filter(v: float, prm: FloatArray, last: FloatArray) -> float:
     return v
 
 
+# The constants of the FDI part, packed by eha_bringup.scenario.fused.pack_fdi: p_obs (the observer's parameter
+# vector, rewritten by the online estimate), qs, qs_members (the bank members' Q), rs, C, ebar_col, limits,
+# inv_norm2, measurement_noise, state_scale2 (kernels.STATE_SCALE**2), obs_f (OF_*), obs_i (OI_*), det_f (DF_*),
+# iso_f (IF_*).
+FdiConstants = tuple[
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    IntArray,
+    FloatArray,
+    FloatArray,
+]
+
 # The state the FDI part (IsolatingObserver: supervised EKBUIO + detector, online estimate, isolation bank)
 # keeps between samples, allocated once per loop or replay by `fdi_state` (index names FS_*):
 # X (6,), P_s (6, 6) scaled, observer status (OS_N,), detector status (DS_N,), SupervisedObserver.flag (1,),
@@ -1003,20 +1024,7 @@ def fdi_step(
     valid: BoolArray,
     u_prev: float,
     hold: bool,
-    p_obs: FloatArray,
-    qs: FloatArray,
-    qs_members: FloatArray,
-    rs: FloatArray,
-    C: FloatArray,
-    ebar_col: FloatArray,
-    limits: FloatArray,
-    inv_norm2: FloatArray,
-    measurement_noise: FloatArray,
-    state_scale2: FloatArray,
-    obs_f: FloatArray,
-    obs_i: IntArray,
-    det_f: FloatArray,
-    iso_f: FloatArray,
+    consts: FdiConstants,
     ad_on: bool,
     ad_freeze: float,
     ad_state: adaptation.AdaptState,
@@ -1031,6 +1039,22 @@ def fdi_step(
     calibrating); where present, est_row (6,) is the estimate X_(k|k) and fs[FS_ISOLATED], fs[FS_STATISTIC]
     the isolation output of the sample.
     """
+    (
+        p_obs,
+        qs,
+        qs_members,
+        rs,
+        C,
+        ebar_col,
+        limits,
+        inv_norm2,
+        measurement_noise,
+        state_scale2,
+        obs_f,
+        obs_i,
+        det_f,
+        iso_f,
+    ) = consts
     (
         X,
         Ps,
@@ -1188,20 +1212,7 @@ def closed_loop_kernel(
     f_active: BoolArray,
     zeros: FloatArray,
     reference: FloatArray,
-    p_obs: FloatArray,
-    qs: FloatArray,
-    qs_members: FloatArray,
-    rs: FloatArray,
-    C: FloatArray,
-    ebar_col: FloatArray,
-    limits: FloatArray,
-    inv_norm2: FloatArray,
-    measurement_noise: FloatArray,
-    state_scale2: FloatArray,
-    obs_f: FloatArray,
-    obs_i: IntArray,
-    det_f: FloatArray,
-    iso_f: FloatArray,
+    consts: FdiConstants,
     sw_f: FloatArray,
     ctl_f: FloatArray,
     ctl_s: FloatArray,
@@ -1229,7 +1240,7 @@ def closed_loop_kernel(
     est (n, 6, NaN-filled), flag_out (n,), feedback (n,), source (n,) codes, command (n,), iso_out (n, 4)
     isolated sensors (False-filled), iso_stat (n, 4) isolation statistics (NaN-filled). ad_on: the online
     parameter estimate runs (IsolatingObserver._adapt, eha_observer.adaptation), its state ad_state (updated
-    in place, p_obs rewritten with the factors), ad_freeze its freeze_ratio.
+    in place, consts' p_obs rewritten with the factors), ad_freeze its freeze_ratio; consts: FdiConstants.
     Returns (status, k): STATUS_OK, or the failure and the sample it happened at.
     """
     n = n_steps + 1
@@ -1246,7 +1257,7 @@ def closed_loop_kernel(
     sw_last = np.zeros(1)
     guard_last = np.zeros(1)
     u_prev = 0.0
-    fs = fdi_state(p_obs.shape[0])
+    fs = fdi_state(consts[0].shape[0])
     iso_row = fs[FS_ISOLATED]
     stat_row = fs[FS_STATISTIC]
     pws, pM, pJ, ppiv = workspace()
@@ -1287,20 +1298,7 @@ def closed_loop_kernel(
             valid,
             u_prev,
             hold,
-            p_obs,
-            qs,
-            qs_members,
-            rs,
-            C,
-            ebar_col,
-            limits,
-            inv_norm2,
-            measurement_noise,
-            state_scale2,
-            obs_f,
-            obs_i,
-            det_f,
-            iso_f,
+            consts,
             ad_on,
             ad_freeze,
             ad_state,
@@ -1355,20 +1353,7 @@ def fdi_replay_kernel(
     y: FloatArray,
     valid: BoolArray,
     u_prev: FloatArray,
-    p_obs: FloatArray,
-    qs: FloatArray,
-    qs_members: FloatArray,
-    rs: FloatArray,
-    C: FloatArray,
-    ebar_col: FloatArray,
-    limits: FloatArray,
-    inv_norm2: FloatArray,
-    measurement_noise: FloatArray,
-    state_scale2: FloatArray,
-    obs_f: FloatArray,
-    obs_i: IntArray,
-    det_f: FloatArray,
-    iso_f: FloatArray,
+    consts: FdiConstants,
     ad_on: bool,
     ad_freeze: float,
     ad_state: adaptation.AdaptState,
@@ -1398,20 +1383,7 @@ def fdi_replay_kernel(
             valid[k],
             u_prev[k],
             False,
-            p_obs,
-            qs,
-            qs_members,
-            rs,
-            C,
-            ebar_col,
-            limits,
-            inv_norm2,
-            measurement_noise,
-            state_scale2,
-            obs_f,
-            obs_i,
-            det_f,
-            iso_f,
+            consts,
             ad_on,
             ad_freeze,
             ad_state,

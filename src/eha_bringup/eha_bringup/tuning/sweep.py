@@ -375,7 +375,7 @@ def _replay_stack(
                 y,
                 valid,
                 u_prev,
-                *fdi.constants(),
+                fdi.constants(),
                 fdi.ad_on,
                 fdi.ad_freeze,
                 fdi.ad_state,
