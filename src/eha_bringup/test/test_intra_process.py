@@ -105,6 +105,35 @@ def test_bus_delivers_in_order_without_recursion_and_keeps_outside_readers(ctx) 
         n.destroy_node()
 
 
+def test_deferred_work_runs_after_the_chain_it_was_deferred_in(ctx) -> None:  # type: ignore[no-untyped-def]
+    """`defer` (the observer's online-estimate and bank step): fn runs in `drain` once every queued message
+    and what their callbacks publish in turn is delivered, in the order deferred; work deferred by deferred
+    work runs too; nothing runs before its drain."""
+    a = rclpy.create_node("defer_a", context=ctx)
+    b = rclpy.create_node("defer_b", context=ctx)
+    pub_a = a.create_publisher(JointState, topics.POSITION, topics.RELIABLE_QOS)
+    pub_b = b.create_publisher(JointState, topics.COMMAND, topics.RELIABLE_QOS)
+    order: list[str] = []
+    bus = IntraProcessBus()
+
+    def on_position(msg: Any) -> None:  # the observer: publishes, defers its own remaining work
+        order.append(f"position {msg.position[0]:g}")
+        pub_b.publish(joint(0, ["pump_motor"], [], [], [0.5]))
+        bus.defer(lambda: order.append(f"deferred {msg.position[0]:g}"))
+
+    b.create_subscription(JointState, topics.POSITION, on_position, topics.RELIABLE_QOS)
+    a.create_subscription(JointState, topics.COMMAND, lambda m: order.append("command"), topics.RELIABLE_QOS)
+    bus.connect([a, b])
+    pub_a.publish(joint(0, ["piston"], [1.0], [], []))
+    pub_a.publish(joint(1, ["piston"], [2.0], [], []))
+    bus.defer(lambda: bus.defer(lambda: order.append("nested")))
+    assert not order
+    assert bus.drain() == 4  # two samples, two answers; the deferred work is no delivery
+    assert order == ["position 1", "position 2", "command", "command", "deferred 1", "deferred 2", "nested"]
+    for n in (a, b):
+        n.destroy_node()
+
+
 def test_a_full_tap_backlog_is_handed_over_by_publish(ctx, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
     # A loop with no time for drain_taps (a realtime loop overrunning every tick): the queue stops at the bound,
     # each publish beyond it hands the oldest message to the taps, in publication order, none lost.

@@ -436,6 +436,7 @@ class IsolatingObserver:
         self.isolator = isolator
         self.adapter = adapter
         self.last: IsolationOutput | None = None
+        self._pending: tuple[Any, ...] | None = None  # begin's sample, for complete
         if adapter is not None:
             isolator.model_variance = adapter.model_variance  # the same array, updated in place
             supervised.observer.make_parameters_writable()
@@ -494,7 +495,30 @@ class IsolatingObserver:
         from_sensor: bool = False,
     ) -> tuple[SupervisedOutput, IsolationOutput | None]:
         """One sample (SupervisedObserver.process arguments); the isolation output is None when the observer
-        produced no estimate for this sample."""
+        produced no estimate for this sample. `begin` then `complete`."""
+        out = self.begin(y, valid, voltage, initialise, hold, from_sensor)
+        return out, self.complete()
+
+    @property
+    def pending(self) -> bool:
+        """A sample's estimate is out (`begin`) and its online estimate and bank step are not done yet."""
+        return self._pending is not None
+
+    def begin(
+        self,
+        y: npt.ArrayLike,
+        valid: npt.ArrayLike | None,
+        voltage: float,
+        initialise: bool = False,
+        hold: bool = False,
+        from_sensor: bool = False,
+    ) -> SupervisedOutput:
+        """The first part of `process`: the main observer's step and the detector, i.e. everything sample k's
+        estimate, d^s and flag depend on. The online estimate and the bank only act on the next sample (the
+        factors, the isolated rows), so their step (`complete`) may come later, before the next `begin`: a
+        node publishes the estimate first. A pending `complete` of the previous sample is done first."""
+        if self._pending is not None:
+            self.complete()
         if initialise:
             self.isolator.clear()
         ya = np.asarray(y, dtype=np.float64)
@@ -506,12 +530,23 @@ class IsolatingObserver:
         k_before = observer.k if observer.initialized and not initialise else -1
         X_prev, Ps_prev = observer.current_state()
         out = self.supervised.process(ya, main_valid, voltage, initialise, hold, from_sensor)
-        if out.estimate is None:
-            return out, None
-        if self.adapter is not None:
+        if out.estimate is not None:
             mv = va if main_valid is None else np.asarray(main_valid, dtype=np.bool_)
+            self._pending = (out, k_before, X_prev, Ps_prev, ya, va, mv, float(voltage), bool(hold))
+        return out
+
+    def complete(self) -> IsolationOutput | None:
+        """The second part of `process` for the sample of the last `begin`: the online estimate's update and
+        the bank's step; None when that sample produced no estimate (or it was completed already)."""
+        pending = self._pending
+        if pending is None:
+            return None
+        self._pending = None
+        out, k_before, X_prev, Ps_prev, ya, va, mv, voltage, hold = pending
+        assert out.estimate is not None
+        if self.adapter is not None:
             self._adapt(k_before, X_prev, Ps_prev, out.estimate, ya, mv, voltage, hold)
         kappa = self.supervised.detector.config.kappa
         iso = self.isolator.step(self.supervised.observer, out.estimate, out.flag, ya, va, voltage, kappa, hold)
         self.last = iso
-        return out, iso
+        return iso

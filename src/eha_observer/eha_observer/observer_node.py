@@ -27,7 +27,7 @@ import functools
 import math
 import time
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -271,6 +271,7 @@ class ObserverNode(Node):
                 if cached is not None:
                     self._republished += 1
                     self._send(cached)
+                    self._finish_pending()  # the isolation of the sample may still be to do
                     self._resend_isolation(a.stamp_ns)
             else:
                 self._process(a)
@@ -287,7 +288,8 @@ class ObserverNode(Node):
             mid_run = a.initialise and a.stamp_ns != 0
         else:
             mid_run = a.initialise and self.sync.counters.restarts > 0
-        out, iso = self.fdi.process(a.y, a.valid, a.voltage, a.initialise, a.hold, from_sensor=mid_run)
+        self._finish_pending()  # the previous sample's online-estimate and bank step, if it is still to do
+        out = self.fdi.begin(a.y, a.valid, a.voltage, a.initialise, a.hold, from_sensor=mid_run)
         self._failures, self._init_skipped, self._last_failure = sup.failures, sup.init_skipped, sup.last_failure
         if out.failure is not None:
             self.get_logger().error(
@@ -304,6 +306,7 @@ class ObserverNode(Node):
         if not out.estimate_usable:
             self._withheld += 1
         if a.catch_up:  # realtime: a later sample is in already, nothing downstream could use these outputs
+            iso = self.fdi.complete()
             if iso is not None:
                 self._note_isolated(a.stamp_ns, iso)
             return
@@ -312,9 +315,35 @@ class ObserverNode(Node):
         while len(self._cache) > CACHE:
             self._cache.popitem(last=False)
         self._send(msgs)
-        if iso is not None:
-            self._publish_isolation(a.stamp_ns, iso)
         self._last_stamp_ns = a.stamp_ns
+        # The online estimate and the bank act on the next sample only: their step comes after the estimate is
+        # out, so the switch and the controller do not wait for it. In the composed layout it runs when the
+        # ring's messages are delivered (the bus's deferred work: the command is out by then), else right away.
+        self._pending_stamp = a.stamp_ns
+        if self._defer is None:
+            self._finish_pending()
+        elif not self._deferred:
+            self._deferred = True  # one entry at a time: the next sample's step finishes this one anyway
+            self._defer(self._run_deferred)
+
+    def set_deferral(self, defer: Callable[[Callable[[], None]], None] | None) -> None:
+        """Where the online-estimate and bank step of a published sample runs: `defer(fn)` calls fn once the
+        messages queued before it are delivered (eha_bringup.graph.intra_process.IntraProcessBus.defer); None:
+        right after the sample's outputs are published. Either way before the next sample's step."""
+        self._defer = defer
+
+    def _run_deferred(self) -> None:
+        self._deferred = False
+        self._finish_pending()
+
+    def _finish_pending(self) -> None:
+        """The online-estimate and bank step of the last published sample (IsolatingObserver.complete), and its
+        isolation outputs; nothing when it is done already."""
+        if not self.fdi.pending:
+            return
+        iso = self.fdi.complete()
+        if iso is not None:
+            self._publish_isolation(self._pending_stamp, iso)
 
     def _messages(
         self, stamp_ns: int, est: Estimate, flag: bool, usable: bool = True
@@ -486,6 +515,9 @@ class ObserverNode(Node):
         self.adapter = make_adapter(AdaptationConfig.from_params(values), self.observer)
         self.fdi = IsolatingObserver(self.supervisor, self.isolator, self.adapter)
         self._last_stamp_ns = 0
+        self._pending_stamp = 0  # stamp of the sample whose online-estimate and bank step is pending
+        self._defer: Callable[[Callable[[], None]], None] | None = None
+        self._deferred = False  # a deferred step is queued
         self._iso_cache: OrderedDict[int, JointState] = OrderedDict()
         self._isolated_names: str | None = None  # last value on ISOLATED_SENSORS (None: nothing sent yet)
         self._isolated_since: dict[str, float] = {}  # sensor -> sample time s of its isolation

@@ -16,7 +16,10 @@ One thread runs everything, so no node callback ever runs concurrently with anot
   the bus (the ring turns without the executor) and serves the executor (timers, services) every 2 ms;
 - realtime: the plant's tick runs on a loop paced to absolute deadlines t0 + k dt (eha_common.paced_loop,
   SCHED_FIFO where permitted, collector frozen); right after each tick the bus is drained, so the command
-  answering sample k is in before the deadline of k+1; the executor is served while waiting.
+  answering sample k is in before the deadline of k+1; the executor is served while waiting;
+- the observer publishes sample k's estimate, d^s and flag before its online-estimate and bank step, which
+  act on sample k+1 only: the bus runs that step (`IntraProcessBus.defer`) once the ring's messages are
+  delivered, i.e. after the command answering k is in (or at the observer's next sample, whichever is first).
 
 The plant (start_mode on_request) is started once the recorder holds every topic, and the process exits 0
 when the plant reports `stop_time` reached and the bag is closed. The loop's timing goes into the bag's
@@ -169,6 +172,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         plant: Any = nodes[-1]
         bus = IntraProcessBus()
         wired = bus.connect(nodes)
+        for node in nodes:  # work nothing on the ring waits for runs once the ring's messages are delivered
+            set_deferral = getattr(node, "set_deferral", None)
+            if set_deferral is not None:
+                set_deferral(bus.defer)
         warm_up_kernels()
         loop = None if plant.lockstep else realtime_loop(executor, bus, plant)
         if args.record is not None:

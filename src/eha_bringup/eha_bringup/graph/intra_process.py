@@ -75,6 +75,7 @@ class IntraProcessBus:
 
     def __init__(self) -> None:
         self._queue: deque[tuple[Callable[..., None], Any, Any]] = deque()
+        self._deferred: deque[Callable[[], None]] = deque()  # `defer`: run once the queue is delivered
         self._tap_queue: deque[tuple[str, Any, int]] = deque()
         self._routes: list[_Route] = []
         self.taps: list[Tap] = []
@@ -180,9 +181,13 @@ class IntraProcessBus:
         """Deliver queued messages (and what their callbacks publish) until the queue is empty or `max_s`
         wall seconds passed; returns the number of deliveries."""
         queue = self._queue
+        deferred = self._deferred
         n = 0
         end = None if max_s is None else time.monotonic() + max_s
-        while queue:
+        while queue or deferred:
+            if not queue:  # every queued message delivered: the deferred work (`defer`), in its order
+                deferred.popleft()()
+                continue
             cb, msg, with_info = queue.popleft()
             if with_info:
                 cb(msg, _local_info())
@@ -193,6 +198,12 @@ class IntraProcessBus:
                 break
         self.delivered += n
         return n
+
+    def defer(self, fn: Callable[[], None]) -> None:
+        """Run fn in `drain` once every message queued before it (and what their callbacks publish) is delivered:
+        work a node owes for a sample that nothing downstream waits for (the observer's online estimate and
+        bank step, after the ring's command is out). A node that needs it done earlier does it itself."""
+        self._deferred.append(fn)
 
     def taps_pending(self) -> int:
         return len(self._tap_queue)
