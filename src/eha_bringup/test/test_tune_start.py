@@ -27,6 +27,7 @@ from eha_plant_sim.faults import StepFault
 
 CUT = 3000  # samples: the mid-motion recording starts 3 s into the run
 STACK = sweep.Diagnosis.from_params(load_params())  # the node's bank and estimate as configured: what eha tune runs
+NO_ESTIMATE = {"adaptation.enabled": False}
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +92,11 @@ def test_mid_motion_recording_is_replayed_from_its_first_reading(sine_bag: Path)
 @pytest.fixture(scope="module")
 def sine_bag_with_observer(tmp_path_factory: pytest.TempPathFactory) -> Path:
     bag = tmp_path_factory.mktemp("start_live") / "sine_live"
-    write_closed_loop_bag(bag, duration=7.5, faults=[StepFault(name="a", start=6.5, end=7.0, value=0.1)], seed=3)
+    # The live observer without the online estimate: its whole state is in the bag (x_p, v, d^s), so the
+    # continuation is exact to the covariance. With the estimate, its covariance's correlations and its
+    # sensitivities are not published either: test_mid_motion_recording_takes_the_live_online_estimate_too.
+    fault = [StepFault(name="a", start=6.5, end=7.0, value=0.1)]
+    write_closed_loop_bag(bag, duration=7.5, faults=fault, seed=3, observer_overrides=NO_ESTIMATE)
     return bag
 
 
@@ -102,13 +107,16 @@ def test_mid_motion_recording_continues_the_live_observer(sine_bag_with_observer
     rec = read_recording(sine_bag_with_observer, 1e-3)
     assert rec.recorded_velocity is not None and np.isfinite(rec.recorded_velocity).all()
     cfg = ObserverConfig.from_config()
+    bank_only = sweep.Diagnosis.from_params(load_params(NO_ESTIMATE))  # as the bag's live observer ran
     plant = load_plant_params("", cfg.sample_period)
-    full = sweep.replay(rec, cfg, plant, diagnosis=STACK)  # stamp 0: the configured start, = the live observer's d^s
+    full = sweep.replay(
+        rec, cfg, plant, diagnosis=bank_only
+    )  # stamp 0: the configured start, = the live observer's d^s
     np.testing.assert_allclose(full.d, rec.recorded_fault_estimate, rtol=0, atol=1e-9)
     no_fault_full = (rec.t >= 5.0) & (rec.t < 6.45)
     for cut in (CUT, CUT + 217, CUT + 1000):  # three recording starts
         late = later_part(rec, cut)
-        rep = sweep.replay(late, cfg, plant, diagnosis=STACK)
+        rep = sweep.replay(late, cfg, plant, diagnosis=bank_only)
         (st,) = rep.starts
         assert st.rule == "recording" and st.aligned_k == cfg.calibration_steps
         k = cfg.calibration_steps
@@ -119,6 +127,99 @@ def test_mid_motion_recording_continues_the_live_observer(sine_bag_with_observer
         assert np.nanmax(np.abs(rep.d[after] - full.d[cut:][after])) < 20e-6
         same = no_fault_full[cut:] & after
         assert np.nanmax(np.abs(rep.d[same])) == pytest.approx(np.nanmax(np.abs(full.d[cut:][same])), abs=20e-6)
+
+
+def _live_stack_recording(cal: float) -> Recording:
+    """A plant unlike the model (bulk modulus 0.7x, load 1.4x), 6 s of the sine, and what a live observer with
+    the node's stack published over it: x_p, v, d^s every sample, the online estimate's factors and their std
+    every 100 samples (/eha/observer/model_parameters at the diagnostics period)."""
+    from eha_common.command_guard import CommandGuard
+    from eha_observer.detector import FaultDetector
+    from eha_observer.ekbuio import Ekbuio
+    from eha_observer.isolation import IsolatingObserver, SensorIsolator, make_adapter
+    from eha_observer.supervisor import SupervisedObserver
+    from eha_observer.testbench import simulate
+    from eha_plant_sim.config import PlantParams
+
+    nominal = PlantParams.from_config({})
+    overrides = {"model.bulk_modulus_max": 0.7 * nominal.bulk_modulus_max, "model.load_force": 1.4 * nominal.load_force}
+    run = simulate("sine", 6.0, seed=4, feedback="truth", overrides=overrides)
+    n = run.t.size
+    values = load_params({"calibration_time": cal})
+    cfg = ObserverConfig.from_params(values)
+    plant = load_plant_params("", cfg.sample_period)
+    stack = sweep.Diagnosis.from_params(values)
+    obs = Ekbuio(cfg, plant)
+    adapter = make_adapter(stack.adaptation, obs)
+    assert adapter is not None
+    fdi = IsolatingObserver(
+        SupervisedObserver(obs, FaultDetector(stack.detector)), SensorIsolator(stack.isolation), adapter
+    )
+    guard = CommandGuard(plant.command_limit, "clamp")
+    live = np.full((n, 3), np.nan)
+    factors = np.full((n, 4), np.nan)
+    std = np.full((n, 4), np.nan)
+    volts = 0.0
+    for k in range(n):
+        out, _ = fdi.process(run.measured[k], run.valid[k], volts, initialise=k == 0)
+        assert out.estimate is not None
+        live[k] = out.estimate.position, out.estimate.velocity, out.estimate.sensor_fault
+        if k % 100 == 0:
+            factors[k, :3], std[k, :3] = adapter.factors, adapter.std
+        volts, _ = guard.filter(float(run.voltage[k]))
+    return Recording(
+        path=Path("live_stack"),
+        name="live_stack",
+        sample_period=1e-3,
+        stamp_ns=np.arange(n, dtype=np.int64) * 1_000_000,
+        t=run.t.copy(),
+        y=run.measured.copy(),
+        valid=run.valid.copy(),
+        command=run.voltage.copy(),
+        u_prev=run.u_prev.copy(),
+        command_missing=np.zeros(n, dtype=bool),
+        segments=(Segment(0, n),),
+        truth_fault=run.fault.copy(),
+        truth_known=np.ones(n, dtype=bool),
+        recorded_fault_estimate=live[:, 2].copy(),
+        recorded_estimate=live[:, 0].copy(),
+        recorded_velocity=live[:, 1].copy(),
+        recorded_factors=factors,
+        recorded_factor_std=std,
+    )
+
+
+def test_mid_motion_recording_takes_the_live_online_estimate_too() -> None:
+    """On a plant unlike the model the live observer's online estimate has moved its factors away from 1 by
+    the time a recording starts in mid-run; the replay takes them (and their std) at the alignment sample
+    from /eha/observer/model_parameters, so after it its d^s is the live one's within 20 um (measured 10-11
+    um); without them the replay's estimate starts again from the nominal model (measured 80-170 um off)."""
+    cal = 0.5
+    rec = _live_stack_recording(cal)
+    values = load_params({"calibration_time": cal})
+    cfg = ObserverConfig.from_params(values)
+    plant = load_plant_params("", cfg.sample_period)
+    stack = sweep.Diagnosis.from_params(values)
+    full = sweep.replay(rec, cfg, plant, diagnosis=stack)
+    np.testing.assert_array_equal(full.d, rec.recorded_fault_estimate)  # from the plant's start: the live d^s
+    assert rec.recorded_factors is not None
+    for cut in (CUT, CUT + 217):
+        late = later_part(rec, cut)
+        rep = sweep.replay(late, cfg, plant, diagnosis=stack)
+        (st,) = rep.starts
+        k = st.aligned_k
+        assert k == cfg.calibration_steps
+        published = np.flatnonzero(np.isfinite(rec.recorded_factors[: cut + k + 1, 0]))[-1]
+        assert st.aligned_factors == dict(
+            zip(("bulk_modulus", "friction", "load"), rec.recorded_factors[published, :3], strict=True)
+        )
+        assert abs(st.aligned_factors["bulk_modulus"] - 1.0) > 0.1  # far from nominal: the case needs the factors
+        with_factors = np.nanmax(np.abs(rep.d[k:] - rec.recorded_fault_estimate[cut:][k:]))
+        bare = dataclasses.replace(late, recorded_factors=None, recorded_factor_std=None)
+        rep0 = sweep.replay(bare, cfg, plant, diagnosis=stack)
+        assert rep0.starts[0].aligned_factors == {}
+        without = np.nanmax(np.abs(rep0.d[k:] - rec.recorded_fault_estimate[cut:][k:]))
+        assert with_factors < 20e-6 and without > 3 * with_factors, (with_factors, without)
 
 
 def test_recording_from_the_plant_start_replays_as_before(sine_bag: Path) -> None:

@@ -38,6 +38,10 @@ FAULT_FLAG = "/eha/observer/fault_flag"  # std_msgs/Bool, transient local
 ISOLATION = "/eha/observer/isolation"  # sensor_msgs/JointState, reliable, every sample
 ISOLATION_NAMES = ("position", "p1", "p_head", "p_rod")
 ISOLATED_SENSORS = "/eha/observer/isolated_sensors"  # std_msgs/String 'p_head,position' ('' = none), latched, on change
+# Online effective-parameter estimate (eha_observer.adaptation): JointState of the estimated factors, position =
+# factor (1 = nominal), velocity = its std, effort = the group's first effective parameter (SI); at the
+# diagnostics period, stamped with the latest sample.
+MODEL_PARAMETERS = "/eha/observer/model_parameters"
 # FTC switch outputs.
 FEEDBACK = "/eha/ftc/feedback"  # sensor_msgs/JointState ['piston'] position [m], stamp of the sample
 FEEDBACK_SOURCE = "/eha/ftc/source"  # std_msgs/String 'sensor' | 'estimate' | 'none', transient local

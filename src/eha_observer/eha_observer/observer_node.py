@@ -70,7 +70,7 @@ HARDWARE_ID = "eha_observer"
 # sensor_msgs/JointState, name = the estimated factors, position = factor (1 = nominal model), velocity = its
 # standard deviation, effort = the effective value of the group's first plant parameter (SI); reliable, at
 # the diagnostics period, stamped with the latest sample.
-MODEL_PARAMETERS = "/eha/observer/model_parameters"
+MODEL_PARAMETERS = topics.MODEL_PARAMETERS
 INPUTS = ("position", "p1", "p_head", "p_rod", "command")  # input streams watched for silence
 INPUT_TOPICS = (topics.POSITION, *topics.PRESSURES, topics.COMMAND)
 _POLL_MIN = 0.001  # s (wall): shortest period of the timeout poll

@@ -59,8 +59,11 @@ EXPECTED_TYPES: dict[str, str] = {
     topics.FAULT_ESTIMATE: cdr.JOINT_STATE,
     topics.ESTIMATE: cdr.JOINT_STATE,
     topics.REFERENCE: cdr.JOINT_STATE,
+    topics.MODEL_PARAMETERS: cdr.JOINT_STATE,
     topics.CLOCK: cdr.CLOCK,
 }
+# The online estimate's factors (eha_observer.adaptation.FACTOR_NAMES) as /eha/observer/model_parameters names them.
+FACTOR_NAMES: tuple[str, ...] = ("bulk_modulus", "friction", "load", "valve_area")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _MSG_HEAD = 31  # opcode (1) + record length (8) + channel id (2) + sequence (4) + log time (8) + publish time (8)
@@ -582,6 +585,10 @@ class Recording:
     recorded_fault_estimate: FloatArray | None = None  # (n,) m, d^s the live observer published
     recorded_estimate: FloatArray | None = None  # (n,) m, position estimate the live observer published
     recorded_velocity: FloatArray | None = None  # (n,) m/s, velocity estimate the live observer published
+    # (n, 4) the live observer's online-estimate factors and their std by FACTOR_NAMES (NaN: not published at
+    # that sample, or not estimated); /eha/observer/model_parameters comes at the diagnostics period only
+    recorded_factors: FloatArray | None = None
+    recorded_factor_std: FloatArray | None = None
     issues: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()  # reading notes (damaged bag, missing metadata)
     topics: dict[str, TopicInfo] = field(default_factory=dict)
@@ -778,7 +785,7 @@ def _assemble(bag: Bag, dt_ns: int, restart_gap: int, min_gap: int, require_trut
     issues = _check_topics(bag, require_truth)
     optional = [
         t
-        for t in (topics.TRUTH, topics.FAULT_ESTIMATE, topics.ESTIMATE, topics.REFERENCE)
+        for t in (topics.TRUTH, topics.FAULT_ESTIMATE, topics.ESTIMATE, topics.REFERENCE, topics.MODEL_PARAMETERS)
         if t in bag.topics and bag.topics[t].msgtype == EXPECTED_TYPES[t]
     ]
     wanted: dict[str, Sequence[tuple[str, str]]] = {
@@ -789,6 +796,7 @@ def _assemble(bag: Bag, dt_ns: int, restart_gap: int, min_gap: int, require_trut
         topics.FAULT_ESTIMATE: [("position", "sensor_fault")],
         topics.ESTIMATE: [("position", topics.PISTON), ("velocity", topics.PISTON)],
         topics.REFERENCE: [("position", topics.PISTON)],
+        topics.MODEL_PARAMETERS: [("position", f) for f in FACTOR_NAMES] + [("velocity", f) for f in FACTOR_NAMES],
     }
     all_decoded = _decode_topics(
         bag, {t: w for t, w in wanted.items() if t in REQUIRED_TOPICS or t in optional}, issues
@@ -918,6 +926,18 @@ def _assemble(bag: Bag, dt_ns: int, restart_gap: int, min_gap: int, require_trut
     if topics.REFERENCE in optional:
         dec = decoded(topics.REFERENCE, [("position", topics.PISTON)])
         extra["reference"] = place(topics.REFERENCE, dec)[0] if dec.stamp.size else None
+    if topics.MODEL_PARAMETERS in optional:
+        # Published at the diagnostics period with the latest sample's stamp (a stamp may repeat): placed on the
+        # grid without the duplicate / off-grid notes of the ring topics, the last message of a sample kept.
+        dec = decoded(topics.MODEL_PARAMETERS, wanted[topics.MODEL_PARAMETERS])
+        if dec.stamp.size:
+            nf = len(FACTOR_NAMES)
+            cols = np.full((n, 2 * nf), np.nan)
+            for col in range(2 * nf):
+                kk, vals, _off, _dup, sel = _place(dec, col, seg_t0, seg_len, seg_base, dt_ns)
+                cols[kk[sel], col] = vals[sel]
+            extra["recorded_factors"] = cols[:, :nf]
+            extra["recorded_factor_std"] = cols[:, nf:]
     return Recording(
         path=bag.path,
         name=bag.name,

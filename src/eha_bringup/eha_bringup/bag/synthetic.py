@@ -2,12 +2,14 @@
 
 For tests, `eha bench tune` and demonstrations until `eha run` records whole graphs. The closed loop is the
 observer's test bench (eha_observer.testbench: plant simulator with seeded sensors and fault injector, P
-position controller with velocity feed-forward); the observer core (eha_observer.ekbuio) and detector then
-run over the recorded samples exactly as the observer node does in lockstep. Sample k is written in the
+position controller with velocity feed-forward); the observer node's core stack as configured (EKBUIO and
+detector, online estimate, isolation bank: eha_observer.isolation.IsolatingObserver) then runs over the
+recorded samples exactly as the observer node does in lockstep. Sample k is written in the
 lockstep order of docs/architecture.md, each message stamped t_k = k dt (sim time) or t0 + k dt:
 
     /clock, /eha/sensors/position, p1, p_head, p_rod (unless dropped), /eha/truth/state,
-    /eha/observer/estimate, pressures, sensor_fault, fault_flag, /eha/controller/reference, /eha/command
+    /eha/observer/estimate, pressures, sensor_fault, fault_flag, model_parameters (every diagnostics period,
+    with the online estimate on), /eha/controller/reference, /eha/command
 
 with the offered QoS of the real publishers (sensors best effort keep-last 5, /clock best effort, flag
 transient local, the rest reliable) and log time = `log_start_ns` + k dt + 1 us per message of the step
@@ -58,6 +60,71 @@ def _qos(profile: Any) -> list[Any]:
     return [to_rosbags_qos(profile)]
 
 
+@dataclass(frozen=True)
+class _ObserverOutputs:
+    """What the observer node publishes for each sample of a run: X_(k|k) (n, 6), NIS (n,), the flag (n,)."""
+
+    config: Any  # ObserverConfig
+    state: FloatArray
+    nis: FloatArray
+    flag: npt.NDArray[np.bool_]
+    # /eha/observer/model_parameters every `every` samples (the diagnostics period): names, and per sample
+    # (n, len(names)) factor, std and effective value (NaN where not published); no names: the estimate is off
+    factor_names: tuple[str, ...] = ()
+    factors: FloatArray | None = None
+    factor_std: FloatArray | None = None
+    effective: FloatArray | None = None
+
+    @property
+    def sensor_fault(self) -> FloatArray:
+        out: FloatArray = self.state[:, 5]
+        return out
+
+
+def _observer_outputs(run: Any, overrides: Mapping[str, Any] | None) -> _ObserverOutputs:
+    """The observer node's core stack as configured (config/observer.yaml + overrides: EKBUIO and detector,
+    online estimate, isolation bank; eha_observer.isolation.IsolatingObserver) over the run's samples, fed
+    as the node feeds it in lockstep (the command of k-1, one stream from the plant's start)."""
+    from eha_observer.adaptation import AdaptationConfig
+    from eha_observer.config import DetectorConfig, ObserverConfig, load_params
+    from eha_observer.detector import FaultDetector
+    from eha_observer.ekbuio import make_observer
+    from eha_observer.isolation import IsolatingObserver, IsolationConfig, SensorIsolator, make_adapter
+    from eha_observer.supervisor import SupervisedObserver
+
+    values = load_params(dict(overrides or {}))
+    cfg = ObserverConfig.from_params(values)
+    obs = make_observer(cfg)
+    fdi = IsolatingObserver(
+        SupervisedObserver(obs, FaultDetector(DetectorConfig.from_params(values))),
+        SensorIsolator(IsolationConfig.from_params(values)),
+        make_adapter(AdaptationConfig.from_params(values), obs),
+    )
+    n = run.t.shape[0]
+    state = np.full((n, 6), np.nan)
+    nis = np.full(n, np.nan)
+    flag = np.zeros(n, dtype=np.bool_)
+    adapter = fdi.adapter
+    names = adapter.names if adapter is not None else ()
+    factors, std, effective = (np.full((n, len(names)), np.nan) for _ in range(3))
+    every = max(1, round(float(values["diagnostics_period"]) / cfg.sample_period))
+    for k in range(n):
+        out, _iso = fdi.process(run.measured[k], run.valid[k], float(run.u_prev[k]), initialise=k == 0)
+        if out.estimate is not None:
+            state[k] = out.estimate.state
+            nis[k] = out.estimate.nis
+            flag[k] = out.flag
+        if adapter is not None and k % every == 0:
+            from eha_observer.adaptation import GROUPS
+
+            eff = adapter.effective_values()
+            factors[k], std[k] = adapter.factors, adapter.std
+            effective[k] = [eff[GROUPS[nm][0]] for nm in names]
+    if adapter is None:
+        return _ObserverOutputs(cfg, state, nis, flag)
+    return _ObserverOutputs(cfg, state, nis, flag, names, factors, std, effective)
+
+
 def write_closed_loop_bag(
     path: str | Path,
     *,
@@ -85,9 +152,6 @@ def write_closed_loop_bag(
     """
     from rosbags.typesys import Stores, get_typestore
 
-    from eha_observer.config import DetectorConfig, ObserverConfig
-    from eha_observer.detector import detect
-    from eha_observer.ekbuio import make_observer
     from eha_observer.testbench import simulate
     from eha_plant_sim.simulator import SimulatorConfig
 
@@ -95,16 +159,16 @@ def write_closed_loop_bag(
     run = simulate(
         trajectory, duration, faults=list(faults), seed=seed, feedback=fb, overrides=dict(plant_overrides or {})
     )
-    ocfg = ObserverConfig.from_config(dict(observer_overrides or {}))
-    dcfg = DetectorConfig.from_config(dict(observer_overrides or {}))
-    est = make_observer(ocfg).run(run.measured, run.u_prev, run.valid)
-    flags = detect(est.sensor_fault, dcfg)
+    est = _observer_outputs(run, observer_overrides)
+    flags = est.flag
+    ocfg = est.config
     dt_ns = round(ocfg.sample_period * 1e9)
     skip = set(omit_topics)
     if not truth:
         skip.add(topics.TRUTH)
     if not observer_outputs:
         skip.update({topics.ESTIMATE, topics.ESTIMATE_PRESSURES, topics.FAULT_ESTIMATE, topics.FAULT_FLAG})
+        skip.add(topics.MODEL_PARAMETERS)
     if not clock:
         skip.add(topics.CLOCK)
 
@@ -129,6 +193,7 @@ def write_closed_loop_bag(
     c_estp = conn(topics.ESTIMATE_PRESSURES, cdr.JOINT_STATE, topics.RELIABLE_QOS)
     c_fault = conn(topics.FAULT_ESTIMATE, cdr.JOINT_STATE, topics.RELIABLE_QOS)
     c_flag = conn(topics.FAULT_FLAG, cdr.BOOL, topics.LATCHED_QOS)
+    c_model = conn(topics.MODEL_PARAMETERS, cdr.JOINT_STATE, topics.RELIABLE_QOS) if est.factor_names else None
     c_ref = conn(topics.REFERENCE, cdr.JOINT_STATE, topics.RELIABLE_QOS)
     c_cmd = conn(topics.COMMAND, cdr.JOINT_STATE, topics.RELIABLE_QOS)
     noise = SimulatorConfig.from_config(dict(plant_overrides or {})).noise.variances()
@@ -167,6 +232,11 @@ def write_closed_loop_bag(
                 out.append((c_fault, cdr.encode_joint_state(stamp, _FAULT_NAMES, vals)))
             if c_flag is not None:
                 out.append((c_flag, cdr.encode_bool(bool(flags[k]))))
+            if c_model is not None and est.factors is not None and np.isfinite(est.factors[k]).all():
+                assert est.factor_std is not None and est.effective is not None
+                f, sd, eff = est.factors[k].tolist(), est.factor_std[k].tolist(), est.effective[k].tolist()
+                data = cdr.encode_joint_state(stamp, est.factor_names, f, sd, eff)
+                out.append((c_model, data))
             if c_ref is not None:
                 out.append((c_ref, cdr.encode_joint_state(stamp, [topics.PISTON], [float(run.reference[k])])))
             if c_cmd is not None:

@@ -178,6 +178,8 @@ def replay_starts(result: TuneResult, name: str) -> list[dict[str, Any]]:
             "position_m": _num(st.position) if st.rule == "recording" else None,
             # sample time at which the replay took the live observer's state (sweep.align_to_live_observer)
             "aligned_to_live_observer_t_s": st.aligned_t,
+            # the live online estimate's factors taken there (sweep.take_live_factors; {} when none recorded)
+            "aligned_factors": dict(st.aligned_factors),
         }
         for st in rep.starts
     ]
@@ -194,6 +196,13 @@ def replay_start_lines(result: TuneResult) -> list[str]:
             if st.aligned_t is None
             else f"; after the start-up calibration (t = {st.aligned_t:.3f} s) x_p, v and d^s "
             "are the live observer's recorded estimate"
+            + (
+                ", and so are the online estimate's factors ("
+                + ", ".join(f"{k} {v:.3f}" for k, v in st.aligned_factors.items())
+                + ")"
+                if st.aligned_factors
+                else ""
+            )
         )
         for name, rep in next(iter(result.replays.values())).items()
         for st in rep.starts

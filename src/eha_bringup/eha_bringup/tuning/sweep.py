@@ -50,7 +50,8 @@ import numpy.typing as npt
 
 from eha_bringup.bag.reader import SENSOR_TOPICS, Recording
 from eha_common.errors import EhaError
-from eha_observer.adaptation import AdaptationConfig
+from eha_observer import adaptation
+from eha_observer.adaptation import FACTOR_NAMES, AdaptationConfig, AdaptState
 from eha_observer.config import DetectorConfig, ObserverConfig
 from eha_observer.detector import detect
 from eha_observer.ekbuio import Ekbuio, Estimate
@@ -94,6 +95,7 @@ class StreamStart:
     position: float
     aligned_k: int | None = None
     aligned_t: float | None = None  # s since the recording's first sample, of aligned_k
+    aligned_factors: dict[str, float] = field(default_factory=dict)  # online-estimate factors taken there
 
 
 @dataclass(frozen=True)
@@ -356,7 +358,9 @@ def _replay_stack(
     live = _live_observer_state(rec)
     for seg in rec.segments:
         obs = Ekbuio(config, plant)  # a fresh node per segment: filter, bank and estimate start anew
-        fdi = pack_fdi(obs, diagnosis.detector, diagnosis.isolation, make_adapter(diagnosis.adaptation, obs))
+        adapter = make_adapter(diagnosis.adaptation, obs)
+        adapter_names = adapter.names if adapter is not None else ()
+        fdi = pack_fdi(obs, diagnosis.detector, diagnosis.isolation, adapter)
         fs = fk.fdi_state(fdi.p_obs.size)
         obs_s = cast(IntArray, fs[fk.FS_OBS])
         rule = segment_start(rec, seg.start, initial)
@@ -406,7 +410,12 @@ def _replay_stack(
                     X = cast(FloatArray, fs[fk.FS_X])
                     take_live_state(X, live, align)
                     est[align] = X
-                    starts[-1] = replace(starts[-1], aligned_k=align, aligned_t=float(rec.t[align]))
+                    taken: dict[str, float] = {}
+                    if fdi.ad_on:  # and the live estimate's factors: the model the live observer predicted with
+                        taken = take_live_factors(fdi.ad_state, adapter_names, live, align, fdi.p_obs)
+                    starts[-1] = replace(
+                        starts[-1], aligned_k=align, aligned_t=float(rec.t[align]), aligned_factors=taken
+                    )
                 align = None
             if progress is not None:
                 progress(stop - i)
@@ -426,6 +435,8 @@ class LiveObserverState:
     position: FloatArray
     velocity: FloatArray
     sensor_fault: FloatArray
+    factors: FloatArray | None = None  # (n, 4) online-estimate factors by FACTOR_NAMES (model_parameters)
+    factor_std: FloatArray | None = None  # (n, 4) their std
 
 
 def _live_observer_state(rec: Recording) -> LiveObserverState | None:
@@ -433,7 +444,34 @@ def _live_observer_state(rec: Recording) -> LiveObserverState | None:
     if rec.recorded_estimate is None or rec.recorded_fault_estimate is None:
         return None
     velocity = rec.recorded_velocity if rec.recorded_velocity is not None else np.full(rec.n, np.nan)
-    return LiveObserverState(rec.recorded_estimate, velocity, rec.recorded_fault_estimate)
+    return LiveObserverState(
+        rec.recorded_estimate, velocity, rec.recorded_fault_estimate, rec.recorded_factors, rec.recorded_factor_std
+    )
+
+
+def take_live_factors(
+    state: AdaptState, names: tuple[str, ...], live: LiveObserverState, k: int, p: FloatArray
+) -> dict[str, float]:
+    """The online estimate's factors (theta, its covariance diag(std^2)) replaced by the live observer's last
+    published ones at or before sample k (/eha/observer/model_parameters, published at the diagnostics
+    period), and p (the observer's parameter vector) rewritten with them; the sensitivities restart (Psi = 0:
+    not published). Returns what was taken, by factor name ({} when the recording holds none)."""
+    if live.factors is None or live.factor_std is None or not names:
+        return {}
+    cols = [FACTOR_NAMES.index(n) for n in names]
+    have = np.isfinite(live.factors[: k + 1, cols]).all(axis=1) & np.isfinite(live.factor_std[: k + 1, cols]).all(
+        axis=1
+    )
+    idx = np.flatnonzero(have)
+    if not idx.size:
+        return {}
+    j = int(idx[-1])
+    theta, Pt = state[0], state[1]
+    theta[:] = live.factors[j, cols]
+    Pt[:, :] = np.diag(live.factor_std[j, cols] ** 2)
+    adaptation.reset_sensitivity(state)
+    adaptation.apply_factors(theta, state[5], state[6], p)
+    return dict(zip(names, (float(v) for v in theta), strict=True))
 
 
 def _first_live_sample(live: LiveObserverState, lo: int, hi: int) -> int | None:
