@@ -28,7 +28,8 @@ DT = 1e-3
 DURATION = 6.0
 ONSET = 4.5
 BETA = 0.6  # bulk modulus scale: the seed's bank (members with the main observer's Q) isolates healthy sensors here
-# The campaign and its reference run the seed's bank (isolation.pressure_process_noise 0): a setting known to
+# The campaign and its reference run the seed's bank (isolation.pressure_process_noise 0) on the nominal model
+# (adaptation.enabled false: no online estimate): a setting known to
 # accuse healthy sensors on this plant, so the wrong-isolation columns and intervals are checked on counts > 0.
 
 TINY = f"""
@@ -42,7 +43,7 @@ mismatch:
 references: {{sine: {{type: sine}}}}
 ftc: [true]
 detector: {{kappa: [0.02, 0.03, 0.05], persistence: [1]}}
-params: {{observer: {{isolation.pressure_process_noise: 0.0}}}}
+params: {{observer: {{isolation.pressure_process_noise: 0.0, adaptation.enabled: false}}}}
 """
 
 
@@ -91,6 +92,7 @@ controller:
 observer:
   ros__parameters:
     isolation: {{pressure_process_noise: 0.0}}
+    adaptation: {{enabled: false}}
 """
     p = root / "reference.yaml"
     p.write_text(text)
