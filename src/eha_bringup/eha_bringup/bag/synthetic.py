@@ -49,8 +49,8 @@ class SyntheticBag:
     valid: npt.NDArray[np.bool_]  # (n, 4) published
     voltage: FloatArray  # (n,) command of sample k
     truth_fault: FloatArray  # (n,) injected position fault, m
-    fault_estimate: FloatArray  # (n,) d^s of the observer core over these samples, m
-    flags: npt.NDArray[np.bool_]  # (n,) detector flags (observer.yaml detector settings)
+    fault_estimate: FloatArray  # (n,) d^s of the observer's stack over these samples, m (NaN: no observer outputs)
+    flags: npt.NDArray[np.bool_]  # (n,) detector flags (observer.yaml detector settings; False: no observer outputs)
     messages: int
 
 
@@ -85,7 +85,7 @@ def _observer_outputs(run: Any, overrides: Mapping[str, Any] | None) -> _Observe
     """The observer node's core stack as configured (config/observer.yaml + overrides: EKBUIO and detector,
     online estimate, isolation bank; eha_observer.isolation.IsolatingObserver) over the run's samples, fed
     as the node feeds it in lockstep (the command of k-1, one stream from the plant's start)."""
-    from eha_observer.adaptation import AdaptationConfig
+    from eha_observer.adaptation import GROUPS, AdaptationConfig
     from eha_observer.config import DetectorConfig, ObserverConfig, load_params
     from eha_observer.detector import FaultDetector
     from eha_observer.ekbuio import make_observer
@@ -115,8 +115,6 @@ def _observer_outputs(run: Any, overrides: Mapping[str, Any] | None) -> _Observe
             nis[k] = out.estimate.nis
             flag[k] = out.flag
         if adapter is not None and k % every == 0:
-            from eha_observer.adaptation import GROUPS
-
             eff = adapter.effective_values()
             factors[k], std[k] = adapter.factors, adapter.std
             effective[k] = [eff[GROUPS[nm][0]] for nm in names]
@@ -159,7 +157,18 @@ def write_closed_loop_bag(
     run = simulate(
         trajectory, duration, faults=list(faults), seed=seed, feedback=fb, overrides=dict(plant_overrides or {})
     )
-    est = _observer_outputs(run, observer_overrides)
+    if observer_outputs:
+        est = _observer_outputs(run, observer_overrides)
+    else:  # nothing of the observer is written: its stack is not run (a long bag of `eha bench tune`)
+        from eha_observer.config import ObserverConfig
+
+        n = run.t.shape[0]
+        est = _ObserverOutputs(
+            ObserverConfig.from_config(dict(observer_overrides or {})),
+            np.full((n, 6), np.nan),
+            np.full(n, np.nan),
+            np.zeros(n, dtype=np.bool_),
+        )
     flags = est.flag
     ocfg = est.config
     dt_ns = round(ocfg.sample_period * 1e9)
