@@ -36,7 +36,11 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 SCENARIO = "additive_sine"
 PEER_POSITION_M = 0.123  # test/run_peer.py's position
-FIRST_S = 2  # s: the first run of `two_runs` (4 processes in lockstep, ~200 cycles/s here: ~10 s of stepping)
+# s: the first run of `two_runs` (4 processes in lockstep). It must stay live through the start-up of the second
+# run and of `eha experiments` and their pre-flight (up to PREFLIGHT_MAX_S = 6 s of discovery): at the ring's
+# ~1000 cycles/s here, 12 s of sim time is >= 12 s of stepping. (2 s, sized when the ring ran ~200 cycles/s,
+# let the first graph end during the pre-flight once the ring got faster: a half-gone graph, no run id.)
+FIRST_S = 12
 RUN_ID = re.compile(r"\(run ([0-9a-f]{12})\)")  # eha run's start line: "  NAME: MODE, ... -> BAG (run ID)"
 PROGRESS = re.compile(r"^\s*t =\s*[\d.]+ / ")  # eha run's progress line: the ring is stepping
 
